@@ -1,0 +1,206 @@
+"""The Gymnasium environment shared by every task of the suite.
+
+One class serves all families; what differs between them is data (:mod:`families`) and the
+reset rule (:mod:`resets`). Rewards, success and observations come from :class:`Task`, the
+same read-outs the batched planner uses.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from dexterity.envs.goals import single_hand_goal, two_box_goal
+from dexterity.envs.resets import RESET_RULES
+from dexterity.envs.task import N_SUBSTEPS, Task, TaskSpec
+from dexterity.sim.state import Snapshot, read_state, write_state
+
+WARNINGS_UNSTABLE = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+)
+HIDDEN_TARGET_Z = -10.0  # where PenSpin's unused goal marker is drawn: out of view
+
+
+class HandEnv(gym.Env):
+    """Shadow hand manipulation: hand-over, catching, two objects, single hand and pen spin.
+
+    **Actions** ``Box(-1, 1, (nu,))``: absolute joint targets, ``ctrl = clip(c + a h, lo, hi)``
+    with ``c, h`` the centre and half-width of each actuator's range. Layout: [0:20] hand 1,
+    [20:40] hand 2, then for moving hands [40:46] hand 2's base (tx, ty, tz, rx, ry, rz) and
+    [46:52] hand 1's base.
+
+    **Observations** (goal tasks: Dict with ``observation``, ``achieved_goal``,
+    ``desired_goal``): two hands ``[hand1 qpos, hand1 qvel, hand2 qpos, hand2 qvel, per object
+    (pos, quat, qvel)]``; one hand ``[hand qpos, hand qvel, object qvel, object pos, quat]``.
+    Goals are flat: 7 numbers (pos, quat wxyz) per object.
+
+    **Reward** dense ``sum_k exp(-s (m d_pos + d_rot))`` or sparse ``success - 1``; PenSpin
+    ``w_x - 15 |z_bottom - z_top|``. ``info["is_success"]`` every step.
+
+    **Episodes** never terminate; the registered time limit truncates. A step whose physics
+    became unstable (MuJoCo reset the state after a bad acceleration, or a NaN) is truncated
+    with ``info["unstable"] = True`` and the reason in ``info["unstable_reason"]``.
+
+    **State** ``get_state()`` / ``set_state(snapshot)``: the full integration state plus goal
+    and step count; steps after a restore are bit-identical to the original run.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        family: str = "hand_over",
+        object: str = "egg",  # noqa: A002 - the name the spec and the ids use
+        reward_type: str = "dense",
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unknown render_mode {render_mode!r}; available: {self.metadata['render_modes']}")
+        self.task = Task.from_spec(TaskSpec(family, object, reward_type))
+        self.model = self.task.model
+        self.data = mujoco.MjData(self.model)
+        self.family = self.task.spec.definition
+        self.render_mode = render_mode
+        self.width, self.height = width, height
+        self._reset_rule = RESET_RULES[self.family.reset]
+        self._goal = np.zeros(self.task.goal_size)
+        self._steps = 0
+        self._renderer: mujoco.Renderer | None = None
+        self._render_data: mujoco.MjData | None = None
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.task.action_size,), dtype=np.float32)
+        flat = spaces.Box(-np.inf, np.inf, shape=(self.task.observation_size,), dtype=np.float64)
+        if self.family.has_goal:
+            goal = spaces.Box(-np.inf, np.inf, shape=(self.task.goal_size,), dtype=np.float64)
+            self.observation_space = spaces.Dict({"observation": flat, "achieved_goal": goal, "desired_goal": goal})
+        else:
+            self.observation_space = flat
+
+    # ------------------------------------------------------------------ Gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._reset_rule(self.task, self.data, self.np_random)
+        self._goal = self._sample_goal()
+        self._steps = 0
+        return self._observation(), {"is_success": self._success()}
+
+    def step(self, action: np.ndarray):
+        self.data.ctrl[:] = self.task.controls(self._checked_action(action))
+        before = self._warning_counts()
+        mujoco.mj_step(self.model, self.data, nstep=N_SUBSTEPS)
+        self._steps += 1
+        reward, success = self.task.evaluate(self.data.qpos, self.data.qvel, self.data.site_xpos, self._goal)
+        info: dict[str, Any] = {"is_success": float(success)}
+        reason = self._instability(before)
+        if reason:
+            info.update(unstable=True, unstable_reason=reason)
+        return self._observation(), float(reward), False, bool(reason), info
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any = None) -> np.ndarray:
+        """The step reward for any batch of goals (as HER relabelling calls it)."""
+        if not self.family.has_goal:
+            raise TypeError(f"{self.family.name} has no goal; compute_reward is for goal tasks")
+        return self.task.pose_reward.reward(achieved_goal, desired_goal)
+
+    def compute_success(self, achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
+        return self.task.pose_reward.success(achieved_goal, desired_goal)
+
+    # ------------------------------------------------------------------ state for planners
+    @property
+    def goal(self) -> np.ndarray:
+        return self._goal.copy()
+
+    def get_state(self) -> Snapshot:
+        return Snapshot(read_state(self.model, self.data), self._goal, self._steps)
+
+    def set_state(self, snapshot: Snapshot) -> None:
+        if snapshot.goal.shape != self._goal.shape:
+            raise ValueError(f"snapshot goal has shape {snapshot.goal.shape}, this task's goal {self._goal.shape}")
+        write_state(self.model, self.data, snapshot.state)
+        self._goal = snapshot.goal.copy()
+        self._steps = snapshot.step
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        return self.render_state(self.data)
+
+    def render_state(self, data: mujoco.MjData) -> np.ndarray:
+        """An RGB frame of ``data`` with the goal marker at the goal; ``data`` is not changed."""
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+            self._render_data = mujoco.MjData(self.model)
+        scratch = self._render_data
+        mujoco.mj_copyData(scratch, self.model, data)
+        for k, address in enumerate(self.task.target_qpos):
+            if self.family.has_goal:
+                scratch.qpos[address] = self._goal[7 * k : 7 * k + 7]
+            else:
+                scratch.qpos[address[2]] = HIDDEN_TARGET_Z
+        mujoco.mj_forward(self.model, scratch)
+        camera = mujoco.MjvCamera()
+        view = self.family.camera
+        camera.lookat[:], camera.distance = view.lookat, view.distance
+        camera.azimuth, camera.elevation = view.azimuth, view.elevation
+        self._renderer.update_scene(scratch, camera)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ internals
+    def _sample_goal(self) -> np.ndarray:
+        if not self.family.has_goal:
+            return np.zeros(0)
+        positions = np.array([self.data.qpos[q[:3]] for q in self.task.object_qpos])
+        if self.family.goal_boxes is None:
+            return single_hand_goal(self.np_random, positions[0])
+        return two_box_goal(self.np_random, self.family.goal_boxes, positions)
+
+    def _observation(self):
+        observation = self.task.observation(self.data.qpos, self.data.qvel)
+        if not self.family.has_goal:
+            return observation
+        return {
+            "observation": observation,
+            "achieved_goal": self.task.achieved_goal(self.data.qpos),
+            "desired_goal": self._goal.copy(),
+        }
+
+    def _success(self) -> float:
+        if not self.family.has_goal:
+            return 0.0
+        return float(self.task.pose_reward.success(self.task.achieved_goal(self.data.qpos), self._goal))
+
+    def _checked_action(self, action: Any) -> np.ndarray:
+        action = np.asarray(action, dtype=np.float64)
+        expected = self.action_space.shape
+        if action.shape != expected:
+            raise ValueError(f"action has shape {action.shape}, expected {expected}")
+        if not np.all(np.isfinite(action)):
+            bad = np.flatnonzero(~np.isfinite(action))
+            raise ValueError(f"action has non-finite values (NaN or inf) at indices {bad.tolist()}")
+        return action
+
+    def _warning_counts(self) -> list[int]:
+        return [int(self.data.warning[w].number) for w in WARNINGS_UNSTABLE]
+
+    def _instability(self, before: list[int]) -> str:
+        grown = [w.name for w, b, a in zip(WARNINGS_UNSTABLE, before, self._warning_counts()) if a > b]
+        if grown:
+            return f"MuJoCo reset the simulation after {', '.join(grown)} at time {self.data.time:.3f}"
+        if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))):
+            return "the state holds NaN or inf"
+        return ""

@@ -1,0 +1,42 @@
+"""Quaternion arithmetic on arrays of any leading shape (w, x, y, z order, as MuJoCo)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    return np.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b``, broadcasting over leading dimensions."""
+    aw, ax, ay, az = np.moveaxis(np.asarray(a), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b), -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
+def quat_from_angle_axis(angle: np.ndarray | float, axis: np.ndarray) -> np.ndarray:
+    """Rotation by ``angle`` about ``axis`` (normalised here; need not be unit length)."""
+    axis = np.asarray(axis, dtype=np.float64)
+    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    half = 0.5 * np.asarray(angle, dtype=np.float64)[..., None]
+    return np.concatenate([np.cos(half), np.sin(half) * axis], axis=-1)
+
+
+def rotation_distance(q_achieved: np.ndarray, q_desired: np.ndarray) -> np.ndarray:
+    """``2 arccos(w(q_a * conj(q_d)))`` in [0, 2 pi].
+
+    The original suite does not fold the double cover (q and -q are the same rotation but
+    distance 2 pi apart); published rewards and success flags depend on that, so neither do we.
+    """
+    w = quat_multiply(q_achieved, quat_conjugate(q_desired))[..., 0]
+    return 2.0 * np.arccos(np.clip(w, -1.0, 1.0))

@@ -1,0 +1,255 @@
+"""Scenes composed at run time from the installed single-hand Shadow model.
+
+Every scene starts from the ``manipulate_<object>.xml`` file that gymnasium-robotics installs
+(its hand, options, defaults, materials and floor) and is changed with ``mujoco.MjSpec``: the
+hand mount is moved, a second hand is attached with the name suffix ``_2``, base joints and
+actuators are added for moving hands, and the object and its goal marker are re-attached after
+the hands so that the joint order (hand 1, hand 2, object, target, object_2, target_2) matches
+the original models, whose published trajectories and stored states depend on it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from dexterity.envs.assets import hand_scene_file
+
+HAND_MOUNT = "robot0:hand mount"
+SECOND_HAND_SUFFIX = "_2"
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class HandMount:
+    """World pose of one hand's mount body (MJCF ``xyz`` euler angles, radians)."""
+
+    pos: Vec3
+    euler: Vec3
+
+
+@dataclass(frozen=True)
+class BaseAxis:
+    """One degree of freedom of a moving hand base and its position actuator.
+
+    The actuator force is ``gain * ctrl - stiffness * q``: a spring towards a set point, as the
+    original's affine-bias general actuators.
+    """
+
+    name: str
+    kind: str  # "slide" or "hinge"
+    axis: Vec3
+    damping: float
+    gain: float
+    stiffness: float
+
+
+BASE_AXES: tuple[BaseAxis, ...] = (
+    BaseAxis("base_tx", "slide", (1, 0, 0), 400.0, 100.0, 500.0),
+    BaseAxis("base_ty", "slide", (0, 1, 0), 400.0, 100.0, 500.0),
+    BaseAxis("base_tz", "slide", (0, 0, 1), 400.0, 40.0, 500.0),
+    BaseAxis("base_rx", "hinge", (1, 0, 0), 100.0, 500.0, 700.0),
+    BaseAxis("base_ry", "hinge", (0, 1, 0), 100.0, 200.0, 1000.0),
+    BaseAxis("base_rz", "hinge", (0, 0, 1), 100.0, 200.0, 1000.0),
+)
+
+
+@dataclass(frozen=True)
+class SceneLayout:
+    """Everything that distinguishes one scene family from another."""
+
+    hands: tuple[HandMount, ...]
+    moving_bases: bool = False
+    object_starts: tuple[Vec3, ...] = ((1.0, 0.87, 0.2),)
+    floor_z: float | None = None  # None keeps the single-hand file's floor
+
+    def __post_init__(self) -> None:
+        if len(self.hands) not in (1, 2):
+            raise ValueError(f"a scene has one or two hands, got {len(self.hands)}")
+        if not 1 <= len(self.object_starts) <= 2:
+            raise ValueError(f"a scene has one or two objects, got {len(self.object_starts)}")
+        if len(self.hands) == 1 and (self.moving_bases or len(self.object_starts) != 1):
+            raise ValueError("single-hand scenes have a fixed hand and one object")
+
+
+@dataclass(frozen=True)
+class ObjectShape:
+    """The geometry of a manipulated object, as in the single-hand scene files.
+
+    ``hidden_size`` is the slightly smaller massless inner geom that the files use to show the
+    hidden faces' texture; ``end_sites`` marks the pen's tips (local z +- half-length).
+    """
+
+    geom_type: mujoco.mjtGeom
+    size: Vec3
+    density: float | None = None
+    hidden_size: Vec3 | None = None
+    end_sites: float | None = None
+    start_euler: Vec3 = (0.0, 0.0, 0.0)
+
+
+OBJECT_SHAPES: dict[str, ObjectShape] = {
+    "egg": ObjectShape(mujoco.mjtGeom.mjGEOM_ELLIPSOID, (0.03, 0.03, 0.04), None, (0.029, 0.029, 0.03)),
+    "block": ObjectShape(mujoco.mjtGeom.mjGEOM_BOX, (0.025, 0.025, 0.025), 567.0, (0.024, 0.024, 0.024)),
+    "pen": ObjectShape(mujoco.mjtGeom.mjGEOM_CAPSULE, (0.008, 0.1, 0.0), end_sites=0.1, start_euler=(-1.0, 1.0, 0.0)),
+}
+OBJECTS = tuple(OBJECT_SHAPES)
+
+
+def object_suffix(index: int) -> str:
+    """Name suffix of the ``index``-th object and its target (``object``, ``object_2``)."""
+    return "" if index == 0 else f"_{index + 1}"
+
+
+def hand_suffix(index: int) -> str:
+    return "" if index == 0 else SECOND_HAND_SUFFIX
+
+
+@contextlib.contextmanager
+def _quiet_empty_prefix_warning() -> Iterator[None]:
+    """Attaching with an empty prefix is intended here: the original names are kept."""
+    previous = mujoco.get_mju_user_warning()
+
+    def handler(message: str) -> None:
+        if "empty prefix" not in message and previous is not None:
+            previous(message)
+
+    mujoco.set_mju_user_warning(handler)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+def _add_moving_base(mount: mujoco.MjsBody, suffix: str) -> None:
+    """Six unlimited joints on the mount body, in the original's order (tx, ty, tz, rx, ry, rz).
+
+    Ranges are declared but not enforced, as in MuJoCo 2.0, where ``limited`` defaulted to false;
+    ``autolimits`` would otherwise turn the declared range into a limit.
+    """
+    for axis in BASE_AXES:
+        mount.add_joint(
+            name=f"robot0:{axis.name}{suffix}",
+            type=mujoco.mjtJoint.mjJNT_SLIDE if axis.kind == "slide" else mujoco.mjtJoint.mjJNT_HINGE,
+            axis=axis.axis,
+            damping=[axis.damping, 0.0, 0.0],
+            range=[-1.0, 1.0],
+            limited=mujoco.mjtLimited.mjLIMITED_FALSE,
+        )
+
+
+def _add_base_actuators(spec: mujoco.MjSpec, suffix: str) -> None:
+    for axis in BASE_AXES:
+        actuator = spec.add_actuator(
+            name=f"robot0:A_{axis.name}{suffix}",
+            target=f"robot0:{axis.name}{suffix}",
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+        )
+        # set one by one: array fields passed to the constructor corrupt memory in mujoco 4.0.1
+        actuator.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        actuator.gainprm = [axis.gain] + [0.0] * 9
+        actuator.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        actuator.biasprm = [0.0, -axis.stiffness] + [0.0] * 8
+        actuator.ctrlrange = [-1.0, 1.0]
+        actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+        actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE
+
+
+def _add_object(spec: mujoco.MjSpec, shape: ObjectShape, role: str, suffix: str, pos: Vec3) -> None:
+    """The object (``role="object"``) or its goal marker (``"target"``): a free body.
+
+    The marker copies the object's shape without contacts (group 2, half transparent) and is
+    moved to the goal only for rendering, as in the original.
+    """
+    is_target = role == "target"
+    body = spec.worldbody.add_body(name=f"{role}{suffix}")
+    _place(body, pos, shape.start_euler)
+    geom = body.add_geom(name=f"{role}{suffix}", type=shape.geom_type, size=list(shape.size))
+    geom.material = f"material:{role}"
+    geom.condim = 4
+    if is_target:
+        geom.group, geom.contype, geom.conaffinity = 2, 0, 0
+    elif shape.density is not None:
+        geom.density = shape.density
+    if shape.hidden_size is not None and not is_target:
+        hidden = body.add_geom(name=f"{role}_hidden{suffix}", type=shape.geom_type, size=list(shape.hidden_size))
+        hidden.material = "material:hidden"
+        hidden.condim, hidden.contype, hidden.conaffinity, hidden.mass = 4, 0, 0, 0.0
+    alpha = 0.5 if is_target else 1.0
+    body.add_site(name=f"{role}:center{suffix}", size=[0.01, 0.01, 0.01], rgba=[1, 0, 0, 0])
+    if shape.end_sites is not None:
+        for end, z, rgba in (("top", 1.0, [1, 0, 0, alpha]), ("bottom", -1.0, [0, 1, 0, alpha])):
+            body.add_site(name=f"{role}:{end}{suffix}", pos=[0, 0, z * shape.end_sites], size=[0.0081] * 3, rgba=rgba)
+    joint = body.add_freejoint(name=f"{role}:joint{suffix}")
+    joint.damping = [0.01, 0.0, 0.0]  # (linear, quadratic, cubic) in mujoco 4
+
+
+def _place(body: mujoco.MjsBody, pos: Vec3, euler: Vec3) -> None:
+    """Pose a body as MJCF's ``pos`` and ``euler`` would, so the compiler converts it exactly."""
+    body.pos = np.asarray(pos, dtype=np.float64)
+    body.alt.type = mujoco.mjtOrientation.mjORIENTATION_EULER
+    body.alt.euler = np.asarray(euler, dtype=np.float64)
+
+
+def _compose(layout: SceneLayout, object_name: str) -> mujoco.MjModel:
+    if object_name not in OBJECT_SHAPES:
+        raise ValueError(f"unknown object {object_name!r}; known objects: {', '.join(OBJECTS)}")
+    source = hand_scene_file(object_name)
+    spec = mujoco.MjSpec.from_file(str(source))
+    # Native CCD changes contact points enough that the authors' trajectories diverge in a few
+    # steps; MuJoCo 2.0, which produced them, had none.
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_NATIVECCD
+
+    if len(layout.hands) == 1:
+        return spec.compile()
+
+    if layout.floor_z is not None:
+        floor = spec.geom("floor0")
+        floor.pos = np.array([floor.pos[0], floor.pos[1], layout.floor_z])
+
+    spec.delete(spec.body("object"))
+    spec.delete(spec.body("target"))
+
+    # hand 2 comes from a second copy of the file; it is finished there before it is attached,
+    # since elements added to an attached body are freed twice by mujoco 4.0.1
+    template = mujoco.MjSpec.from_file(str(source))
+    with _quiet_empty_prefix_warning():
+        for index, mount_pose in enumerate(layout.hands):
+            owner = spec if index == 0 else template
+            mount = owner.body(HAND_MOUNT)
+            _place(mount, mount_pose.pos, mount_pose.euler)
+            if layout.moving_bases:
+                _add_moving_base(mount, hand_suffix(index) if index == 0 else "")
+            if index > 0:
+                spec.worldbody.add_frame().attach_body(mount, "", hand_suffix(index))
+
+    shape = OBJECT_SHAPES[object_name]
+    for index, start in enumerate(layout.object_starts):
+        for role in ("object", "target"):
+            _add_object(spec, shape, role, object_suffix(index), start)
+
+    if layout.moving_bases:
+        # action layout of the original: [40:46] hand 2's base, then [46:52] hand 1's base
+        for index in reversed(range(len(layout.hands))):
+            _add_base_actuators(spec, hand_suffix(index))
+    # compiled here, while the template whose elements the spec refers to is alive
+    return spec.compile()
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled(layout: SceneLayout, object_name: str) -> mujoco.MjModel:
+    with _quiet_empty_prefix_warning(), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*empty prefix.*")
+        return _compose(layout, object_name)
+
+
+def build_model(layout: SceneLayout, object_name: str) -> mujoco.MjModel:
+    """A fresh compiled model of the scene (compiled once per process, then copied)."""
+    return _compiled(layout, object_name).__copy__()

@@ -1,0 +1,160 @@
+"""A task bound to its compiled model: index maps resolved once, vectorised read-outs.
+
+:class:`Task` is what the environment's ``step`` and the batched rollout engine both call, on
+one state or on a whole batch of them, so that observations, rewards and success can never
+disagree between the two.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from dexterity.envs.families import FAMILIES, Family
+from dexterity.envs.rewards import REWARD_TYPES, PoseReward, pen_spin_reward
+from dexterity.envs.scenes import OBJECTS, build_model, hand_suffix, object_suffix
+
+N_SUBSTEPS = 20  # physics steps per environment step (dt = 0.04 s)
+SETTLE_STEPS = 10
+PEN_SPIN_AXIS = 3  # qvel index, within the pen's free joint, of the angular velocity about local x
+
+
+def _did_you_mean(kind: str, name: str, known: tuple[str, ...] | list[str]) -> ValueError:
+    return ValueError(f"unknown {kind} {name!r}; known: {', '.join(known)}")
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """What a registered id means: a family, an object and a reward type."""
+
+    family: str
+    object: str
+    reward_type: str = "dense"
+
+    def __post_init__(self) -> None:
+        if self.family not in FAMILIES:
+            raise _did_you_mean("task family", self.family, list(FAMILIES))
+        if self.object not in OBJECTS:
+            raise _did_you_mean("object", self.object, OBJECTS)
+        if self.object not in self.definition.objects:
+            raise ValueError(
+                f"family {self.family!r} has no {self.object!r} variant; it has: {', '.join(self.definition.objects)}"
+            )
+        if self.reward_type not in REWARD_TYPES:
+            raise _did_you_mean("reward type", self.reward_type, REWARD_TYPES)
+        if not self.definition.has_goal and self.reward_type != "dense":
+            raise ValueError(f"family {self.family!r} has only a dense reward")
+
+    @property
+    def definition(self) -> Family:
+        return FAMILIES[self.family]
+
+
+def _joint_addresses(model: mujoco.MjModel, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    qpos, qvel = [], []
+    for name in names:
+        joint = model.joint(name)
+        width = {int(mujoco.mjtJoint.mjJNT_FREE): (7, 6), int(mujoco.mjtJoint.mjJNT_BALL): (4, 3)}.get(
+            int(model.jnt_type[joint.id]), (1, 1)
+        )
+        qpos.extend(range(int(model.jnt_qposadr[joint.id]), int(model.jnt_qposadr[joint.id]) + width[0]))
+        qvel.extend(range(int(model.jnt_dofadr[joint.id]), int(model.jnt_dofadr[joint.id]) + width[1]))
+    return np.array(qpos, dtype=np.intp), np.array(qvel, dtype=np.intp)
+
+
+def _hand_joints(model: mujoco.MjModel, hand: int, n_hands: int) -> list[str]:
+    names = [model.joint(i).name for i in range(model.njnt)]
+    robot = [n for n in names if n.startswith("robot")]
+    if n_hands == 1:
+        return robot
+    second = [n for n in robot if n.endswith(hand_suffix(1))]
+    return second if hand == 1 else [n for n in robot if n not in second]
+
+
+@dataclass
+class Task:
+    """A :class:`TaskSpec` with its model and every index the read-outs need.
+
+    All read-outs take arrays with any leading batch shape: ``qpos (..., nq)``,
+    ``qvel (..., nv)``, ``site_xpos (..., nsite, 3)``, ``goal (..., goal_size)``.
+    """
+
+    spec: TaskSpec
+    model: mujoco.MjModel = field(repr=False)
+
+    def __post_init__(self) -> None:
+        family = self.spec.definition
+        model = self.model
+        self.n_hands = len(family.layout.hands)
+        self.n_objects = family.n_objects
+        self.hand_qpos, self.hand_qvel = zip(
+            *(_joint_addresses(model, _hand_joints(model, h, self.n_hands)) for h in range(self.n_hands))
+        )
+        self.object_qpos, self.object_qvel = zip(
+            *(_joint_addresses(model, [f"object:joint{object_suffix(k)}"]) for k in range(self.n_objects))
+        )
+        self.target_qpos = tuple(
+            _joint_addresses(model, [f"target:joint{object_suffix(k)}"])[0] for k in range(self.n_objects)
+        )
+        self.goal_size = 7 * self.n_objects if family.has_goal else 0
+        self._observation_index = self._build_observation_index()
+        self.observation_size = len(self._observation_index)
+        lo, hi = model.actuator_ctrlrange.T.copy()
+        self.ctrl_centre, self.ctrl_half_range, self.ctrl_low, self.ctrl_high = (hi + lo) / 2, (hi - lo) / 2, lo, hi
+        if family.has_goal:
+            self.pose_reward = PoseReward(
+                self.spec.reward_type, family.pos_weight, family.reward_scale, floor_z=family.floor_z_dropped
+            )
+        else:
+            self.pen_top = model.site("object:top").id
+            self.pen_bottom = model.site("object:bottom").id
+            self.pen_spin_dof = int(self.object_qvel[0][PEN_SPIN_AXIS])
+
+    @classmethod
+    def from_spec(cls, spec: TaskSpec) -> Task:
+        family = spec.definition
+        return cls(spec, build_model(family.layout, spec.object))
+
+    def _build_observation_index(self) -> np.ndarray:
+        """Indices into ``concat(qpos, qvel)`` that give the observation in the original order.
+
+        Two hands: each hand's qpos then qvel, then per object pos, quat, qvel. One hand (gym's
+        order): hand qpos, hand qvel, object qvel, object pose.
+        """
+        nq = self.model.nq
+        parts: list[np.ndarray] = []
+        for qpos, qvel in zip(self.hand_qpos, self.hand_qvel):
+            parts += [qpos, nq + qvel]
+        for qpos, qvel in zip(self.object_qpos, self.object_qvel):
+            parts += [qpos, nq + qvel] if self.n_hands == 2 else [nq + qvel, qpos]
+        return np.concatenate(parts)
+
+    @property
+    def action_size(self) -> int:
+        return self.model.nu
+
+    def controls(self, action: np.ndarray) -> np.ndarray:
+        """Absolute control: ``clip(centre + action * half_range, low, high)``."""
+        return np.clip(self.ctrl_centre + action * self.ctrl_half_range, self.ctrl_low, self.ctrl_high)
+
+    def observation(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        return np.concatenate([qpos, qvel], axis=-1)[..., self._observation_index]
+
+    def achieved_goal(self, qpos: np.ndarray) -> np.ndarray:
+        return qpos[..., np.concatenate(self.object_qpos)]
+
+    def evaluate(
+        self, qpos: np.ndarray, qvel: np.ndarray, site_xpos: np.ndarray, goal: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(reward, success)`` of the state reached by a step, each of the leading shape.
+
+        ``site_xpos`` is read as MuJoCo leaves it after ``mj_step`` (one substep behind qpos),
+        which is how the PenSpin reward was defined and published.
+        """
+        if self.spec.definition.has_goal:
+            achieved = self.achieved_goal(qpos)
+            return self.pose_reward.reward(achieved, goal), self.pose_reward.success(achieved, goal)
+        reward = pen_spin_reward(qvel[..., self.pen_spin_dof], site_xpos[..., self.pen_top, 2], site_xpos[..., self.pen_bottom, 2])
+        return reward, np.zeros_like(reward)
