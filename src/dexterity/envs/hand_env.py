@@ -24,7 +24,19 @@ WARNINGS_UNSTABLE = (
     mujoco.mjtWarning.mjWARN_BADQVEL,
     mujoco.mjtWarning.mjWARN_BADQPOS,
 )
+_UNSTABLE_INDEX = np.array([int(w) for w in WARNINGS_UNSTABLE])
 HIDDEN_TARGET_Z = -10.0  # where PenSpin's unused goal marker is drawn: out of view
+
+
+def _offscreen_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    try:
+        return mujoco.Renderer(model, height, width)
+    except Exception as error:  # mujoco raises several types for a missing GL context
+        raise RuntimeError(
+            f"no OpenGL context for offscreen rendering ({error}). On a machine without a display, set"
+            " MUJOCO_GL=egl (or osmesa) before mujoco is first imported, and install the GL libraries"
+            " with scripts/install-system-deps.sh"
+        ) from error
 
 
 class HandEnv(gym.Env):
@@ -138,7 +150,7 @@ class HandEnv(gym.Env):
     def render_state(self, data: mujoco.MjData) -> np.ndarray:
         """An RGB frame of ``data`` with the goal marker at the goal; ``data`` is not changed."""
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+            self._renderer = _offscreen_renderer(self.model, self.height, self.width)
             self._render_data = mujoco.MjData(self.model)
         scratch = self._render_data
         mujoco.mj_copyData(scratch, self.model, data)
@@ -194,10 +206,10 @@ class HandEnv(gym.Env):
             raise ValueError(f"action has non-finite values (NaN or inf) at indices {bad.tolist()}")
         return action
 
-    def _warning_counts(self) -> list[int]:
-        return [int(self.data.warning[w].number) for w in WARNINGS_UNSTABLE]
+    def _warning_counts(self) -> np.ndarray:
+        return self.data.warning.number[_UNSTABLE_INDEX]
 
-    def _instability(self, before: list[int]) -> str:
+    def _instability(self, before: np.ndarray) -> str:
         grown = [w.name for w, b, a in zip(WARNINGS_UNSTABLE, before, self._warning_counts()) if a > b]
         if grown:
             return f"MuJoCo reset the simulation after {', '.join(grown)} at time {self.data.time:.3f}"

@@ -28,7 +28,8 @@ def split_poses(goal: np.ndarray) -> np.ndarray:
 def pose_distances(achieved: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Position and rotation distance per object, each ``(..., k)``."""
     a, d = split_poses(achieved), split_poses(desired)
-    d_pos = np.linalg.norm(a[..., :3] - d[..., :3], axis=-1)
+    offset = a[..., :3] - d[..., :3]
+    d_pos = np.sqrt(offset[..., 0] ** 2 + offset[..., 1] ** 2 + offset[..., 2] ** 2)
     d_rot = rotation_distance(a[..., 3:], d[..., 3:])
     return d_pos, d_rot
 
@@ -56,20 +57,23 @@ class PoseReward:
                 f"unknown reward type {self.reward_type!r}; known types: {', '.join(REWARD_TYPES)}"
             )
 
-    def success(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
+    def evaluate(self, achieved: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(reward, success)`` from one computation of the distances."""
         d_pos, d_rot = pose_distances(achieved, desired)
-        reached = (d_pos < self.pos_tolerance) & (d_rot < self.rot_tolerance)
-        return np.all(reached, axis=-1).astype(np.float64)
-
-    def reward(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        success = np.all((d_pos < self.pos_tolerance) & (d_rot < self.rot_tolerance), axis=-1).astype(np.float64)
         if self.reward_type == "sparse":
-            return self.success(achieved, desired) - 1.0
-        d_pos, d_rot = pose_distances(achieved, desired)
+            return success - 1.0, success
         reward = np.sum(np.exp(-self.scale * (self.pos_weight * d_pos + d_rot)), axis=-1)
         if self.floor_z is not None:
             dropped = np.any(split_poses(achieved)[..., 2] < self.floor_z, axis=-1)
             reward = np.where(dropped, 0.0, reward)
-        return reward
+        return reward, success
+
+    def success(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        return self.evaluate(achieved, desired)[1]
+
+    def reward(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        return self.evaluate(achieved, desired)[0]
 
 
 PEN_TILT_WEIGHT = 15.0

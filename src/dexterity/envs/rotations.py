@@ -38,5 +38,7 @@ def rotation_distance(q_achieved: np.ndarray, q_desired: np.ndarray) -> np.ndarr
     The original suite does not fold the double cover (q and -q are the same rotation but
     distance 2 pi apart); published rewards and success flags depend on that, so neither do we.
     """
-    w = quat_multiply(q_achieved, quat_conjugate(q_desired))[..., 0]
+    a, d = q_achieved, q_desired
+    # the real part of a * conj(d), term by term in the product's order (same bits, 5x faster)
+    w = a[..., 0] * d[..., 0] + a[..., 1] * d[..., 1] + a[..., 2] * d[..., 2] + a[..., 3] * d[..., 3]
     return 2.0 * np.arccos(np.clip(w, -1.0, 1.0))

@@ -98,6 +98,7 @@ class Task:
         self.target_qpos = tuple(
             _joint_addresses(model, [f"target:joint{object_suffix(k)}"])[0] for k in range(self.n_objects)
         )
+        self._achieved_index = np.concatenate(self.object_qpos)
         self.goal_size = 7 * self.n_objects if family.has_goal else 0
         self._observation_index = self._build_observation_index()
         self.observation_size = len(self._observation_index)
@@ -143,7 +144,7 @@ class Task:
         return np.concatenate([qpos, qvel], axis=-1)[..., self._observation_index]
 
     def achieved_goal(self, qpos: np.ndarray) -> np.ndarray:
-        return qpos[..., np.concatenate(self.object_qpos)]
+        return qpos[..., self._achieved_index]
 
     def evaluate(
         self, qpos: np.ndarray, qvel: np.ndarray, site_xpos: np.ndarray, goal: np.ndarray | None
@@ -154,7 +155,6 @@ class Task:
         which is how the PenSpin reward was defined and published.
         """
         if self.spec.definition.has_goal:
-            achieved = self.achieved_goal(qpos)
-            return self.pose_reward.reward(achieved, goal), self.pose_reward.success(achieved, goal)
+            return self.pose_reward.evaluate(qpos[..., self._achieved_index], goal)
         reward = pen_spin_reward(qvel[..., self.pen_spin_dof], site_xpos[..., self.pen_top, 2], site_xpos[..., self.pen_bottom, 2])
         return reward, np.zeros_like(reward)

@@ -1,0 +1,121 @@
+"""Batched rollouts of environment steps on all cores, through ``mujoco.batch``.
+
+The planner's hot path: one snapshot, ``N`` action sequences of ``tau`` environment steps,
+and per step the reward and success of every row from the task's own vectorised read-outs.
+Physics runs in MuJoCo's C thread pool with the GIL released, 20 substeps per call; Python
+works once per environment step for a whole chunk of rows. Results equal a sequential
+``env.step`` loop bit for bit, at any thread count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from dexterity.envs.task import N_SUBSTEPS, Task
+from dexterity.sim.state import Snapshot, state_size
+
+_MJ_WARNING_NUMBER = 1  # batch.warning is (nsim, mjNWARNING, [lastinfo, number])
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    """Per row and environment step: ``rewards``/``success`` ``(N, tau)``; ``diverged (N,)``.
+
+    A diverged row (MuJoCo warned of bad accelerations and reset it, or its state went
+    non-finite) has rewards that mean nothing from the step it diverged on; planners must never
+    pick it. ``states (N, tau, nstate)`` holds the integration state after every step, when asked.
+    """
+
+    rewards: np.ndarray
+    success: np.ndarray
+    diverged: np.ndarray
+    states: np.ndarray | None = None
+
+
+class RolloutEngine:
+    """A thread pool of ``chunk`` simulations of one task, reused across calls.
+
+    Use it as a context manager or call :meth:`close`; rows beyond ``chunk`` are run in
+    successive chunks, so memory stays bounded for any ``N``.
+    """
+
+    def __init__(self, task: Task, chunk: int = 1024, nthread: int = 0) -> None:
+        if chunk < 1:
+            raise ValueError(f"chunk must be at least 1, got {chunk}")
+        if nthread < 0:
+            raise ValueError(f"nthread must be 0 (all cores) or positive, got {nthread}")
+        self.task = task
+        self.chunk = chunk
+        self._batch = mujoco.batch.Batch(task.model, chunk, nthread)
+        self._ctrl = self._batch.bind("ctrl")
+        self._qpos = self._batch.bind("qpos")
+        self._qvel = self._batch.bind("qvel")
+        self._site_xpos = self._batch.bind("site_xpos")
+        self.steps_simulated = 0  # environment steps, all rows, over the engine's lifetime
+
+    @property
+    def nthread(self) -> int:
+        return self._batch.nthread
+
+    def __enter__(self) -> RolloutEngine:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._batch = None  # type: ignore[assignment]
+
+    def rollout(self, snapshot: Snapshot, actions: np.ndarray, record_states: bool = False) -> RolloutResult:
+        """Run every row of ``actions (N, tau, nu)`` (environment actions) from ``snapshot``."""
+        actions = self._checked(snapshot, actions)
+        n, tau, _ = actions.shape
+        rewards = np.empty((n, tau))
+        success = np.empty((n, tau))
+        diverged = np.zeros(n, dtype=bool)
+        states = np.empty((n, tau, state_size(self.task.model))) if record_states else None
+        for start in range(0, n, self.chunk):
+            rows = slice(start, min(start + self.chunk, n))
+            self._run_chunk(snapshot, actions[rows], rewards[rows], success[rows], diverged[rows],
+                            None if states is None else states[rows])
+        self.steps_simulated += n * tau
+        return RolloutResult(rewards, success, diverged, states)
+
+    def _run_chunk(self, snapshot, actions, rewards, success, diverged, states) -> None:
+        batch, m = self._batch, len(actions)
+        ids = None if m == self.chunk else np.arange(m)
+        batch.state[:m] = snapshot.state
+        goal = snapshot.goal if snapshot.goal.size else None
+        for step in range(actions.shape[1]):
+            before = batch.warning[:m, :, _MJ_WARNING_NUMBER].sum(axis=1)
+            self._ctrl[:m] = self.task.controls(actions[:, step])
+            try:
+                batch.step(ids, nstep=N_SUBSTEPS)
+            except mujoco.batch.SimulationError as error:
+                diverged[error.ids] = True
+            qpos, qvel = self._qpos[:m], self._qvel[:m]
+            rewards[:, step], success[:, step] = self.task.evaluate(qpos, qvel, self._site_xpos[:m], goal)
+            diverged |= batch.warning[:m, :, _MJ_WARNING_NUMBER].sum(axis=1) > before
+            diverged |= ~(np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1))
+            if states is not None:
+                states[:, step] = batch.state[:m]
+
+    def _checked(self, snapshot: Snapshot, actions: np.ndarray) -> np.ndarray:
+        actions = np.asarray(actions, dtype=np.float64)
+        nu = self.task.model.nu
+        if actions.ndim != 3 or actions.shape[2] != nu:
+            raise ValueError(f"actions must be (N, tau, {nu}), got shape {actions.shape}")
+        if snapshot.state.shape != (state_size(self.task.model),):
+            raise ValueError(
+                f"snapshot state has {snapshot.state.size} numbers, this task's model needs"
+                f" {state_size(self.task.model)}; it comes from another environment"
+            )
+        if snapshot.goal.size != self.task.goal_size:
+            raise ValueError(f"snapshot goal has {snapshot.goal.size} numbers, this task's goal {self.task.goal_size}")
+        if not np.isfinite(actions).all():
+            raise ValueError("actions hold NaN or inf")
+        return actions

@@ -1,0 +1,95 @@
+"""Reward and success formulas against hand-computed cases."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import dexterity  # noqa: F401
+from dexterity.envs.rewards import PoseReward, pen_spin_reward, pose_distances
+from dexterity.envs.rotations import quat_from_angle_axis, quat_multiply, rotation_distance
+
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def pose(pos, quat=IDENTITY):
+    return np.concatenate([np.asarray(pos, float), quat])
+
+
+def test_rotation_distance_is_the_angle_without_double_cover_folding():
+    q = quat_from_angle_axis(0.3, np.array([0.0, 0.0, 2.0]))
+    assert rotation_distance(q, IDENTITY) == pytest.approx(0.3, abs=1e-12)
+    # -q is the same rotation, but the original formula puts it 2 pi - 0.3 away
+    assert rotation_distance(-q, IDENTITY) == pytest.approx(2 * np.pi - 0.3, abs=1e-12)
+    # relative rotation: distance between a*b and a is the angle of b
+    a = quat_from_angle_axis(1.1, np.array([1.0, -1.0, 0.5]))
+    b = quat_from_angle_axis(0.7, np.array([0.0, 1.0, 0.0]))
+    assert rotation_distance(quat_multiply(a, b), a) == pytest.approx(0.7, abs=1e-12)
+
+
+def test_pose_distances_batch():
+    achieved = np.stack([pose([1, 0, 0]), pose([0, 3, 4])])
+    d_pos, d_rot = pose_distances(achieved, pose([0, 0, 0]))
+    np.testing.assert_allclose(d_pos[:, 0], [1.0, 5.0])
+    np.testing.assert_allclose(d_rot[:, 0], [0.0, 0.0], atol=1e-7)
+
+
+@pytest.mark.parametrize(
+    ("offset", "angle", "success"),
+    [(0.0099, 0.099, 1.0), (0.0101, 0.0, 0.0), (0.0, 0.101, 0.0), (0.0, 0.0, 1.0)],
+)
+def test_success_thresholds(offset, angle, success):
+    reward = PoseReward("sparse", 20.0, 1.0)
+    goal = pose([1.0, 0.5, 0.2])
+    achieved = pose([1.0 + offset, 0.5, 0.2], quat_from_angle_axis(angle, np.array([0.0, 1.0, 0.0])))
+    assert reward.success(achieved, goal) == success
+    assert reward.reward(achieved, goal) == success - 1.0
+
+
+def test_dense_hand_over_and_catch_constants():
+    goal = pose([0, 0, 0])
+    achieved = pose([0.02, 0, 0], quat_from_angle_axis(0.5, np.array([1.0, 0.0, 0.0])))
+    assert PoseReward("dense", 20.0, 1.0).reward(achieved, goal) == pytest.approx(np.exp(-(20 * 0.02 + 0.5)))
+    assert PoseReward("dense", 50.0, 0.2).reward(achieved, goal) == pytest.approx(np.exp(-0.2 * (50 * 0.02 + 0.5)))
+
+
+def test_two_objects_sum_dense_and_need_both_for_success():
+    reward = PoseReward("dense", 50.0, 0.2)
+    goal = np.concatenate([pose([0, 0, 0]), pose([1, 1, 1])])
+    both_there = goal.copy()
+    one_off = np.concatenate([pose([0, 0, 0]), pose([1.1, 1, 1])])
+    assert reward.reward(both_there, goal) == pytest.approx(2.0)
+    assert reward.reward(one_off, goal) == pytest.approx(1.0 + np.exp(-0.2 * 50 * 0.1))
+    assert reward.success(both_there, goal) == 1.0
+    assert reward.success(one_off, goal) == 0.0
+    sparse = PoseReward("sparse", 50.0, 0.2)
+    np.testing.assert_array_equal(sparse.reward(np.stack([both_there, one_off]), goal), [0.0, -1.0])
+
+
+def test_dropped_object_scores_zero_when_a_floor_is_set():
+    reward = PoseReward("dense", 20.0, 1.0, floor_z=0.0)
+    goal = pose([1, 1, 0.1])
+    assert reward.reward(pose([1, 1, -0.01]), goal) == 0.0
+    assert reward.reward(pose([1, 1, 0.01]), goal) == pytest.approx(np.exp(-20 * 0.09))
+
+
+def test_pen_spin_reward():
+    assert pen_spin_reward(np.array(3.0), np.array(0.2), np.array(0.25)) == pytest.approx(3.0 - 15 * 0.05)
+
+
+def test_compute_reward_is_vectorised_and_equals_step_reward():
+    env = gym.make("TwoEggCatchUnderArm-v0").unwrapped
+    obs, _ = env.reset(seed=3)
+    obs, reward, *_ = env.step(env.action_space.sample())
+    batch_achieved = np.stack([obs["achieved_goal"]] * 5)
+    batch_desired = np.stack([obs["desired_goal"]] * 5)
+    rewards = env.compute_reward(batch_achieved, batch_desired, [{}] * 5)
+    assert rewards.shape == (5,)
+    np.testing.assert_array_equal(rewards, reward)
+
+
+def test_pen_spin_has_no_goal_reward():
+    env = gym.make("PenSpin-v0").unwrapped
+    with pytest.raises(TypeError, match="no goal"):
+        env.compute_reward(np.zeros(7), np.zeros(7), {})
