@@ -71,7 +71,8 @@ def main() -> None:
     rows = {family: measure(env_id, args.steps, args.repeats) for family, env_id in FAMILIES.items()}
     print(f"{'family':22s} {'env steps/s':>12s} {'raw steps/s':>12s} {'overhead':>9s}")
     for family, row in rows.items():
-        print(f"{family:22s} {row['env_steps_per_second']:12.0f} {row['raw_steps_per_second']:12.0f} {row['overhead']:9.1%}")
+        env_sps, raw_sps = row["env_steps_per_second"], row["raw_steps_per_second"]
+        print(f"{family:22s} {env_sps:12.0f} {raw_sps:12.0f} {row['overhead']:9.1%}")
     path = write_results("env_step", {"method": __doc__.strip(), "families": rows})
     print(f"written {path}")
 

@@ -13,8 +13,12 @@ from dexterity.envs.goals import SINGLE_HAND_OFFSET, Box, two_box_goal
 
 @pytest.mark.parametrize(
     ("env_id", "family"),
-    [("EggHandOver-v0", "hand_over"), ("BlockCatchUnderarm-v0", "catch_underarm"),
-     ("PenCatchUnderarmHard-v0", "catch_underarm_hard"), ("EggCatchOverarm-v0", "catch_overarm")],
+    [
+        ("EggHandOver-v0", "hand_over"),
+        ("BlockCatchUnderarm-v0", "catch_underarm"),
+        ("PenCatchUnderarmHard-v0", "catch_underarm_hard"),
+        ("EggCatchOverarm-v0", "catch_overarm"),
+    ],
 )
 def test_goal_lies_in_the_box_farther_from_the_object(env_id, family):
     env = gym.make(env_id).unwrapped

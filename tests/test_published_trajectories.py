@@ -64,14 +64,18 @@ def test_stored_rewards_and_success_follow_from_stored_states(egg_env, scdm_data
 
 
 def test_one_step_error_egg_hand_over(egg_env, scdm_data):
-    errors = np.concatenate([one_step_errors(egg_env, np.load(p), np.s_[:55]) for p in egg_files(scdm_data, EGG_FILES_FAST)])
+    errors = np.concatenate(
+        [one_step_errors(egg_env, np.load(p), np.s_[:55]) for p in egg_files(scdm_data, EGG_FILES_FAST)]
+    )
     assert np.median(errors) < 1e-12
     assert np.percentile(errors, 95) < 1e-6
     assert errors.max() < 1e-5
 
 
 def test_open_loop_replay_reproduces_success_egg_hand_over(egg_env, scdm_data):
-    results = [open_loop_success(egg_env, np.load(p)) for p in egg_files(scdm_data, ["success_1", "success_2", "success_21"])]
+    results = [
+        open_loop_success(egg_env, np.load(p)) for p in egg_files(scdm_data, ["success_1", "success_2", "success_21"])
+    ]
     assert all(results)
 
 

@@ -10,12 +10,16 @@ from gymnasium.utils.env_checker import check_env
 import dexterity  # noqa: F401 - registers the ids
 from dexterity.envs.registry import TASKS, task_spec
 
-SUITE_IDS = [
-    f"{o}{base}{s}-v0"
-    for base in ("HandOver", "CatchUnderarm", "CatchUnderarmHard", "CatchOverarm")
-    for o in ("Egg", "Block", "Pen")
-    for s in ("", "Sparse")
-] + [f"Two{o}CatchUnderArm{s}-v0" for o in ("Egg", "Block", "Pen") for s in ("", "Sparse")] + ["PenSpin-v0"]
+SUITE_IDS = (
+    [
+        f"{o}{base}{s}-v0"
+        for base in ("HandOver", "CatchUnderarm", "CatchUnderarmHard", "CatchOverarm")
+        for o in ("Egg", "Block", "Pen")
+        for s in ("", "Sparse")
+    ]
+    + [f"Two{o}CatchUnderArm{s}-v0" for o in ("Egg", "Block", "Pen") for s in ("", "Sparse")]
+    + ["PenSpin-v0"]
+)
 PAPER_SINGLE_HAND = [f"HandManipulate{o}FullPaper{s}-v0" for o in ("Block", "Pen") for s in ("", "Sparse")]
 
 # (observation, action, goal, nq, nv) of each family, from the original suite
@@ -29,8 +33,14 @@ DIMENSIONS = {
     "HandManipulate": (61, 20, 7, 38, 36),
     "PenSpin": (61, 20, 0, 38, 36),
 }
-REPRESENTATIVE = ["EggHandOver-v0", "PenCatchUnderarmHardSparse-v0", "TwoBlockCatchUnderArm-v0",
-                  "EggCatchOverarm-v0", "HandManipulatePenFullPaper-v0", "PenSpin-v0"]
+REPRESENTATIVE = [
+    "EggHandOver-v0",
+    "PenCatchUnderarmHardSparse-v0",
+    "TwoBlockCatchUnderArm-v0",
+    "EggCatchOverarm-v0",
+    "HandManipulatePenFullPaper-v0",
+    "PenSpin-v0",
+]
 
 
 def expected_dimensions(env_id: str) -> tuple[int, int, int, int, int]:

@@ -10,8 +10,32 @@ import pytest
 import dexterity  # noqa: F401
 from dexterity.envs.scenes import BASE_AXES
 
-HAND_JOINTS = ["WRJ1", "WRJ0", "FFJ3", "FFJ2", "FFJ1", "FFJ0", "MFJ3", "MFJ2", "MFJ1", "MFJ0", "RFJ3", "RFJ2",
-               "RFJ1", "RFJ0", "LFJ4", "LFJ3", "LFJ2", "LFJ1", "LFJ0", "THJ4", "THJ3", "THJ2", "THJ1", "THJ0"]
+HAND_JOINTS = [
+    "WRJ1",
+    "WRJ0",
+    "FFJ3",
+    "FFJ2",
+    "FFJ1",
+    "FFJ0",
+    "MFJ3",
+    "MFJ2",
+    "MFJ1",
+    "MFJ0",
+    "RFJ3",
+    "RFJ2",
+    "RFJ1",
+    "RFJ0",
+    "LFJ4",
+    "LFJ3",
+    "LFJ2",
+    "LFJ1",
+    "LFJ0",
+    "THJ4",
+    "THJ3",
+    "THJ2",
+    "THJ1",
+    "THJ0",
+]
 BASE = [f"base_{a}" for a in ("tx", "ty", "tz", "rx", "ry", "rz")]
 
 
@@ -67,8 +91,14 @@ def test_moving_base_joints_are_unlimited_with_the_original_actuators():
             np.testing.assert_array_equal(actuator.biasprm[:3], [0, -axis.stiffness, 0])
             np.testing.assert_array_equal(actuator.ctrlrange, [-1, 1])
     gains = {a.name: (a.gain, a.stiffness) for a in BASE_AXES}
-    assert gains == {"base_tx": (100, 500), "base_ty": (100, 500), "base_tz": (40, 500),
-                     "base_rx": (500, 700), "base_ry": (200, 1000), "base_rz": (200, 1000)}
+    assert gains == {
+        "base_tx": (100, 500),
+        "base_ty": (100, 500),
+        "base_tz": (40, 500),
+        "base_rx": (500, 700),
+        "base_ry": (200, 1000),
+        "base_rz": (200, 1000),
+    }
 
 
 def test_mount_poses_and_masses():

@@ -58,6 +58,9 @@ _ALLOWED_GLOBALS: dict[tuple[str, str], str] = {
 # MjSimState is a namedtuple of these fields (mujoco-py); it becomes a plain dict of them.
 _SIM_STATE_FIELDS = ("time", "qpos", "qvel", "act", "udd_state")
 
+# The MjSimState fields that a trajectory keeps (act is None and udd_state is {} in every file).
+_STATE_KEYS = {"time", "qpos", "qvel"}
+
 # The fields of a joblib NumpyArrayWrapper's state that the decoder understands.
 _WRAPPER_KEYS = {"subclass", "shape", "order", "dtype", "allow_mmap"}
 
@@ -67,10 +70,11 @@ _DTYPE_STRING = re.compile(r"^[<>|=]?(?:\?|b1|[iu][1248]|f[248]|c(?:8|16))$")
 # Opcodes that only push, pop or regroup data. Everything else that is not handled explicitly
 # (INST, OBJ, EXT*, PERSID, BINPERSID, NEXT_BUFFER, READONLY_BUFFER) is refused.
 _PUSH_ARG = {
-    "NONE", "NEWTRUE", "NEWFALSE", "INT", "BININT", "BININT1", "BININT2", "LONG", "LONG1", "LONG4",
+    "NONE", "INT", "BININT", "BININT1", "BININT2", "LONG", "LONG1", "LONG4",
     "FLOAT", "BINFLOAT", "STRING", "BINSTRING", "SHORT_BINSTRING", "BINBYTES", "SHORT_BINBYTES",
     "BINBYTES8", "BYTEARRAY8", "UNICODE", "BINUNICODE", "SHORT_BINUNICODE", "BINUNICODE8",
 }  # fmt: skip
+_PUSH_CONST = {"NEWTRUE": True, "NEWFALSE": False}  # genops gives these no argument
 _PUSH_EMPTY = {"EMPTY_LIST": list, "EMPTY_DICT": dict, "EMPTY_TUPLE": tuple, "EMPTY_SET": set}
 
 
@@ -183,6 +187,8 @@ class _Decoder:
         stack = self.stack
         if name in _PUSH_ARG:
             stack.append(arg)
+        elif name in _PUSH_CONST:
+            stack.append(_PUSH_CONST[name])
         elif name in _PUSH_EMPTY:
             stack.append(_PUSH_EMPTY[name]())
         elif name in ("PROTO", "FRAME"):
@@ -425,22 +431,32 @@ def decode_pickle(path: str | os.PathLike[str]) -> Any:
     return _Decoder(data, name).run()
 
 
-def _stack(items: Any, what: str, path: str, dtype: str) -> np.ndarray:
-    """Stack a list of equally shaped values into one array, with a clear error if they are not."""
+def _array(values: Any, what: str, path: str, dtype: str, ndim: int) -> np.ndarray:
+    """Stack one field into a single numeric array of ``ndim`` dimensions, or fail clearly.
+
+    The fields are lists of per-step arrays or numpy scalars (or one array already); they must
+    stack without ragged rows or non-numeric content.
+    """
     try:
-        return np.asarray(np.stack([np.asarray(v) for v in items]), dtype=dtype)
+        if isinstance(values, list):
+            values = np.stack([np.asarray(v) for v in values]) if values else np.zeros((0,) * ndim)
+        out = np.asarray(values, dtype=dtype)
     except (ValueError, TypeError) as exc:
-        raise ScdmFormatError(f"{path}: field {what!r} cannot be stacked into one array: {exc}") from None
+        raise ScdmFormatError(f"{path}: field {what!r} is not a numeric array: {exc}") from None
+    if out.ndim != ndim:
+        raise ScdmFormatError(f"{path}: field {what!r} has shape {out.shape}, expected {ndim} dimensions")
+    return out
 
 
 def read_scdm_trajectory(path: str | os.PathLike[str], source: str | None = None) -> dict[str, np.ndarray]:
     """Decode one SCDM pickle into the arrays of its converted ``.npz`` (see data/scdm/README.md).
 
     A TOPDM prerun trajectory (it has ``best_rewards_it``) gives ``time, qpos, qvel, actions,
-    rewards, success, goal, best_rewards_it, best_rewards_it_len, source``; a PenSpin demonstration
-    (it has ``observations``) gives ``time, qpos, qvel, observations, actions, rewards, source``.
-    ``ag`` and ``init_state_dict`` are dropped as in the converted files. ``source`` defaults to the
-    path as given and is stored as a 0-d unicode array.
+    rewards, success, goal, best_rewards_it, best_rewards_it_len, source`` with T+1 states for T
+    actions; a PenSpin demonstration (it has ``observations``) gives ``time, qpos, qvel,
+    observations, actions, rewards, source`` with T states for T actions. ``ag`` and
+    ``init_state_dict`` are dropped, as in the converted files. ``source`` defaults to the path as
+    given and is stored as a 0-d unicode array. Raises :class:`ScdmFormatError` on any mismatch.
     """
     name = os.fspath(path)
     tree = decode_pickle(name)
@@ -451,27 +467,34 @@ def read_scdm_trajectory(path: str | os.PathLike[str], source: str | None = None
     elif "observations" in tree:
         kind, required = "penspin", ("sim_states", "observations", "actions", "rewards")
     else:
-        raise ScdmFormatError(f"{name}: neither a prerun trajectory nor a PenSpin demo; keys {sorted(tree)}")
+        raise ScdmFormatError(f"{name}: neither a prerun trajectory nor a PenSpin demo; keys {list(tree)[:20]}")
     missing = [k for k in required if k not in tree]
     if missing:
         raise ScdmFormatError(f"{name}: {kind} pickle lacks the fields {missing}")
     states = tree["sim_states"]
-    if not isinstance(states, list) or not all(isinstance(s, dict) and "qpos" in s for s in states):
+    if not isinstance(states, list) or not all(isinstance(s, dict) and s.keys() >= _STATE_KEYS for s in states):
         raise ScdmFormatError(f"{name}: 'sim_states' is not a list of MjSimState")
-    out = {
-        "time": _stack([s["time"] for s in states], "time", name, "f8"),
-        "qpos": _stack([s["qpos"] for s in states], "qpos", name, "f8"),
-        "qvel": _stack([s["qvel"] for s in states], "qvel", name, "f8"),
-    }
+
+    out = {f: _array([s[f] for s in states], f, name, "f8", 1 if f == "time" else 2) for f in ("time", "qpos", "qvel")}
     if kind == "penspin":
-        out["observations"] = _stack(tree["observations"], "observations", name, "f8")
-    out["actions"] = _stack(tree["actions"], "actions", name, "f8")
-    out["rewards"] = _stack(tree["rewards"], "rewards", name, "f8")
+        out["observations"] = _array(tree["observations"], "observations", name, "f8", 2)
+    out["actions"] = _array(tree["actions"], "actions", name, "f8", 2)
+    out["rewards"] = _array(tree["rewards"], "rewards", name, "f8", 1)
     if kind == "prerun":
-        out["success"] = _stack(tree["success"], "success", name, "f4")
-        out["goal"] = np.asarray(tree["goal"], dtype="f8")
-        runs = [np.asarray(r, dtype="f8").ravel() for r in tree["best_rewards_it"]]
+        out["success"] = _array(tree["success"], "success", name, "f4", 1)
+        out["goal"] = _array(tree["goal"], "goal", name, "f8", 1)
+        runs = tree["best_rewards_it"]
+        if not isinstance(runs, list):
+            raise ScdmFormatError(f"{name}: field 'best_rewards_it' is not a list of per-step lists")
+        runs = [_array(r, "best_rewards_it", name, "f8", 1) for r in runs]
         out["best_rewards_it"] = np.concatenate(runs) if runs else np.zeros(0)
         out["best_rewards_it_len"] = np.array([r.size for r in runs], dtype="i8")
+
+    steps = len(out["actions"])
+    expected_states = steps + 1 if kind == "prerun" else steps
+    per_step = [k for k in ("rewards", "success", "observations", "best_rewards_it_len") if k in out]
+    if len(states) != expected_states or any(len(out[k]) != steps for k in per_step):
+        lengths = {k: len(v) for k, v in out.items()}
+        raise ScdmFormatError(f"{name}: inconsistent {kind} lengths for {steps} actions: {lengths}")
     out["source"] = np.array(name if source is None else source, dtype=str)
     return out

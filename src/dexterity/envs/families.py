@@ -82,7 +82,10 @@ FAMILIES: dict[str, Family] = {
             reset="settle",
             max_episode_steps=75,
             camera=_TWO_HAND_CAMERA,
-            goal_boxes=(Box(((0.96, 1.04), (0.81, 0.89), (0.20, 0.26))), Box(((0.96, 1.04), (0.60, 0.68), (0.20, 0.26)))),
+            goal_boxes=(
+                Box(((0.96, 1.04), (0.81, 0.89), (0.20, 0.26))),
+                Box(((0.96, 1.04), (0.60, 0.68), (0.20, 0.26))),
+            ),
         ),
         Family(
             "catch_underarm",
@@ -104,7 +107,10 @@ FAMILIES: dict[str, Family] = {
             reset="settle",
             max_episode_steps=75,
             camera=Camera(lookat=(1.0, 0.68, 0.3), distance=1.35, azimuth=0.0, elevation=-20.0),
-            goal_boxes=(Box(((0.97, 1.03), (0.08, 0.15), (0.15, 0.35))), Box(((0.97, 1.03), (1.20, 1.27), (0.15, 0.35)))),
+            goal_boxes=(
+                Box(((0.97, 1.03), (0.08, 0.15), (0.15, 0.35))),
+                Box(((0.97, 1.03), (1.20, 1.27), (0.15, 0.35))),
+            ),
             **_CATCH,
         ),
         Family(
@@ -118,7 +124,10 @@ FAMILIES: dict[str, Family] = {
             reset="settle",
             max_episode_steps=75,
             camera=_CATCH_CAMERA,
-            goal_boxes=(Box(((0.97, 1.03), (0.38, 0.45), (0.15, 0.35))), Box(((0.97, 1.03), (0.90, 0.97), (0.15, 0.35)))),
+            goal_boxes=(
+                Box(((0.97, 1.03), (0.38, 0.45), (0.15, 0.35))),
+                Box(((0.97, 1.03), (0.90, 0.97), (0.15, 0.35))),
+            ),
             **_CATCH,
         ),
         Family(

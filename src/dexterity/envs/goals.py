@@ -48,7 +48,9 @@ def two_box_goal(rng: np.random.Generator, boxes: tuple[Box, Box], object_positi
     passed to the other hand; a second object gets the other box. Draws: every position (in
     object order), then one rotation per object.
     """
-    first = int(np.linalg.norm(boxes[1].centre - object_positions[0]) > np.linalg.norm(boxes[0].centre - object_positions[0]))
+    first = int(
+        np.linalg.norm(boxes[1].centre - object_positions[0]) > np.linalg.norm(boxes[0].centre - object_positions[0])
+    )
     order = [first, 1 - first][: len(object_positions)]
     positions = [rng.uniform(boxes[b].low, boxes[b].high) for b in order]
     rotations = [random_rotation(rng) for _ in order]

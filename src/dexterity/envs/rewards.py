@@ -53,9 +53,7 @@ class PoseReward:
 
     def __post_init__(self) -> None:
         if self.reward_type not in REWARD_TYPES:
-            raise ValueError(
-                f"unknown reward type {self.reward_type!r}; known types: {', '.join(REWARD_TYPES)}"
-            )
+            raise ValueError(f"unknown reward type {self.reward_type!r}; known types: {', '.join(REWARD_TYPES)}")
 
     def evaluate(self, achieved: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(reward, success)`` from one computation of the distances."""

@@ -156,5 +156,7 @@ class Task:
         """
         if self.spec.definition.has_goal:
             return self.pose_reward.evaluate(qpos[..., self._achieved_index], goal)
-        reward = pen_spin_reward(qvel[..., self.pen_spin_dof], site_xpos[..., self.pen_top, 2], site_xpos[..., self.pen_bottom, 2])
+        reward = pen_spin_reward(
+            qvel[..., self.pen_spin_dof], site_xpos[..., self.pen_top, 2], site_xpos[..., self.pen_bottom, 2]
+        )
         return reward, np.zeros_like(reward)

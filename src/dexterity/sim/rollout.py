@@ -80,8 +80,14 @@ class RolloutEngine:
         states = np.empty((n, tau, state_size(self.task.model))) if record_states else None
         for start in range(0, n, self.chunk):
             rows = slice(start, min(start + self.chunk, n))
-            self._run_chunk(snapshot, actions[rows], rewards[rows], success[rows], diverged[rows],
-                            None if states is None else states[rows])
+            self._run_chunk(
+                snapshot,
+                actions[rows],
+                rewards[rows],
+                success[rows],
+                diverged[rows],
+                None if states is None else states[rows],
+            )
         self.steps_simulated += n * tau
         return RolloutResult(rewards, success, diverged, states)
 

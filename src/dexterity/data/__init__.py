@@ -1,0 +1,1 @@
+"""Demonstration files and converters of published data."""

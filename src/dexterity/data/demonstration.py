@@ -1,0 +1,211 @@
+"""The demonstration file: one planned (or recorded) episode, versioned ``.npz``.
+
+Plain arrays only (``numpy.load`` with ``allow_pickle=False`` reads it), validated on load so
+that a truncated, corrupt or foreign file gives a :class:`DemonstrationError` naming the
+problem, never a failure deep inside NumPy.
+
+=================== ================ ==========================================================
+key                 shape            meaning
+=================== ================ ==========================================================
+format              ()               ``"dexterity-demonstration"``
+version             ()               format version (:data:`FORMAT_VERSION`)
+env_id              ()               registered environment id
+seed                ()               seed of ``env.reset`` and the planner
+initial_state       (nstate,)        ``mjSTATE_INTEGRATION`` of the first state
+goal                (goal,)          desired goal (empty for PenSpin)
+actions             (T, nu)          executed environment actions
+states              (T, nstate)      integration state after each step
+rewards, success    (T,)             reward and ``info["is_success"]`` of each step
+plan_best_scores    (sum iters,)     planner's best score after each iteration, all steps
+plan_iterations     (T,)             iterations per step (split ``plan_best_scores`` by it)
+plan_seconds        (T,)             wall time of each step's planning
+plan_sim_steps      (T,)             environment steps simulated for each step's plan
+layout              (4,)             nq, nv, nu, nstate of the model (checked on load)
+config, versions    ()               JSON: planner configuration; library versions
+=================== ================ ==========================================================
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "dexterity-demonstration"
+FORMAT_VERSION = 1
+_ARRAYS = (
+    "initial_state",
+    "goal",
+    "actions",
+    "states",
+    "rewards",
+    "success",
+    "plan_best_scores",
+    "plan_iterations",
+    "plan_seconds",
+    "plan_sim_steps",
+    "layout",
+)
+_STRINGS = ("format", "env_id", "config", "versions")
+
+
+class DemonstrationError(ValueError):
+    """A demonstration file that cannot be used: its path and the reason."""
+
+
+@dataclass
+class Demonstration:
+    env_id: str
+    seed: int
+    initial_state: np.ndarray
+    goal: np.ndarray
+    layout: np.ndarray
+    config: dict = field(default_factory=dict)
+    versions: dict = field(default_factory=dict)
+    actions: list[np.ndarray] = field(default_factory=list)
+    states: list[np.ndarray] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    success: list[float] = field(default_factory=list)
+    plan_best_scores: list[np.ndarray] = field(default_factory=list)
+    plan_seconds: list[float] = field(default_factory=list)
+    plan_sim_steps: list[int] = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return len(self.actions)
+
+    @property
+    def solved(self) -> bool:
+        """Success at the last step, the paper's criterion."""
+        return bool(self.success) and self.success[-1] == 1.0
+
+    def record(self, action, state, reward, success, best_scores, seconds, sim_steps) -> None:
+        self.actions.append(np.asarray(action, dtype=np.float64))
+        self.states.append(np.asarray(state, dtype=np.float64))
+        self.rewards.append(float(reward))
+        self.success.append(float(success))
+        self.plan_best_scores.append(np.asarray(best_scores, dtype=np.float64))
+        self.plan_seconds.append(float(seconds))
+        self.plan_sim_steps.append(int(sim_steps))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        nu, nstate = int(self.layout[2]), int(self.layout[3])
+        return {
+            "format": np.array(FORMAT),
+            "version": np.array(FORMAT_VERSION),
+            "env_id": np.array(self.env_id),
+            "seed": np.array(self.seed),
+            "initial_state": np.asarray(self.initial_state, dtype=np.float64),
+            "goal": np.asarray(self.goal, dtype=np.float64),
+            "actions": np.array(self.actions, dtype=np.float64).reshape(-1, nu),
+            "states": np.array(self.states, dtype=np.float64).reshape(-1, nstate),
+            "rewards": np.array(self.rewards, dtype=np.float64),
+            "success": np.array(self.success, dtype=np.float64),
+            "plan_best_scores": np.concatenate(self.plan_best_scores) if self.plan_best_scores else np.zeros(0),
+            "plan_iterations": np.array([len(b) for b in self.plan_best_scores], dtype=np.int64),
+            "plan_seconds": np.array(self.plan_seconds, dtype=np.float64),
+            "plan_sim_steps": np.array(self.plan_sim_steps, dtype=np.int64),
+            "layout": np.asarray(self.layout, dtype=np.int64),
+            "config": np.array(json.dumps(self.config, sort_keys=True)),
+            "versions": np.array(json.dumps(self.versions, sort_keys=True)),
+        }
+
+    def save(self, path: str | os.PathLike, extra: dict[str, np.ndarray] | None = None) -> Path:
+        """Write atomically: a crash mid-write leaves the previous file intact."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as handle:
+            np.savez_compressed(handle, **self.arrays(), **(extra or {}))
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+        return path
+
+
+def _fail(path: Path, reason: str) -> DemonstrationError:
+    return DemonstrationError(f"{path}: {reason}")
+
+
+def load_arrays(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Every array of a demonstration file, validated; extra keys (checkpoints) are kept."""
+    path = Path(path)
+    if not path.is_file():
+        raise _fail(path, "no such file")
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            arrays = {key: archive[key] for key in archive.files}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as error:
+        raise _fail(path, f"not a readable .npz demonstration (truncated or corrupt?): {error}") from None
+    missing = [k for k in (*_ARRAYS, *_STRINGS, "version", "seed") if k not in arrays]
+    if "format" in arrays and str(arrays["format"]) != FORMAT:
+        raise _fail(path, f"not a dexterity demonstration (format {str(arrays['format'])!r})")
+    if missing:
+        raise _fail(path, f"not a dexterity demonstration: missing {', '.join(missing)}")
+    version = int(arrays["version"])
+    if version != FORMAT_VERSION:
+        raise _fail(path, f"format version {version}; this dexterity reads version {FORMAT_VERSION}")
+    from dexterity.envs.registry import TASKS
+
+    env_id = str(arrays["env_id"])
+    if env_id not in TASKS:
+        raise _fail(path, f"unknown environment id {env_id!r}")
+    nq, nv, nu, nstate = (int(x) for x in arrays["layout"])
+    steps = len(arrays["actions"])
+    expected = {
+        "initial_state": (nstate,),
+        "actions": (steps, nu),
+        "states": (steps, nstate),
+        "rewards": (steps,),
+        "success": (steps,),
+        "plan_iterations": (steps,),
+        "plan_seconds": (steps,),
+        "plan_sim_steps": (steps,),
+        "plan_best_scores": (int(arrays["plan_iterations"].sum()) if arrays["plan_iterations"].size else 0,),
+    }
+    for key, shape in expected.items():
+        if arrays[key].shape != shape:
+            raise _fail(path, f"{key} has shape {arrays[key].shape}, expected {shape}")
+    for key in ("initial_state", "actions", "states"):
+        if not np.isfinite(arrays[key]).all():
+            raise _fail(path, f"{key} holds NaN or inf")
+    return arrays
+
+
+def load_demonstration(path: str | os.PathLike, model=None) -> Demonstration:
+    """Read a demonstration; with ``model``, also check it was made on that model's layout."""
+    arrays = load_arrays(path)
+    layout = arrays["layout"]
+    if model is not None:
+        from dexterity.sim.state import state_size
+
+        actual = np.array([model.nq, model.nv, model.nu, state_size(model)])
+        if not np.array_equal(actual, layout):
+            raise _fail(
+                Path(path), f"made on a model of layout (nq, nv, nu, nstate) {tuple(layout)}, not {tuple(actual)}"
+            )
+    best = (
+        np.split(arrays["plan_best_scores"], np.cumsum(arrays["plan_iterations"])[:-1])
+        if len(arrays["actions"])
+        else []
+    )
+    return Demonstration(
+        env_id=str(arrays["env_id"]),
+        seed=int(arrays["seed"]),
+        initial_state=arrays["initial_state"],
+        goal=arrays["goal"],
+        layout=layout,
+        config=json.loads(str(arrays["config"])),
+        versions=json.loads(str(arrays["versions"])),
+        actions=list(arrays["actions"]),
+        states=list(arrays["states"]),
+        rewards=[float(x) for x in arrays["rewards"]],
+        success=[float(x) for x in arrays["success"]],
+        plan_best_scores=list(best),
+        plan_seconds=[float(x) for x in arrays["plan_seconds"]],
+        plan_sim_steps=[int(x) for x in arrays["plan_sim_steps"]],
+    )

@@ -1,0 +1,158 @@
+"""Closed-loop planning of whole episodes, with checkpoints after every control step.
+
+A run plans in the real environment: at each step the planner optimises from the current
+snapshot, the chosen action is executed with ``env.step``, and everything is recorded into a
+:class:`Demonstration`. After every step the demonstration so far and the planner's state
+(warm start, previous action, random generator) are written atomically to the checkpoint, so
+a killed or interrupted run resumes to exactly the demonstration an uninterrupted one makes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+from dexterity.data.demonstration import Demonstration, DemonstrationError, load_arrays, load_demonstration
+from dexterity.planning.config import PlannerConfig
+from dexterity.planning.planner import Planner
+from dexterity.sim.rollout import RolloutEngine
+from dexterity.sim.state import Snapshot, read_state, state_size
+
+# episode lengths the paper plans and evaluates over
+PAPER_EPISODE_STEPS = {"manipulate": 75, "pen_spin": 250}
+TWO_HAND_EPISODE_STEPS = 50
+CHECKPOINT_KEY = "checkpoint_planner"
+
+
+def paper_episode_steps(env_id: str) -> int:
+    family = gym.spec(env_id).kwargs["family"]
+    return PAPER_EPISODE_STEPS.get(family, TWO_HAND_EPISODE_STEPS)
+
+
+def library_versions() -> dict[str, str]:
+    versions = {"python": sys.version.split()[0]}
+    for package in ("dexterity", "mujoco", "gymnasium", "numpy"):
+        try:
+            versions[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            pass
+    return versions
+
+
+def _planner_rng(seed: int) -> np.random.Generator:
+    """A stream of its own, independent of the environment's reset stream."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
+
+
+def plan_episode(
+    env_id: str,
+    config: PlannerConfig,
+    seed: int = 0,
+    episode_steps: int | None = None,
+    checkpoint: str | os.PathLike | None = None,
+    nthread: int = 0,
+    progress: bool = True,
+) -> Demonstration:
+    """Plan and execute one episode; with ``checkpoint``, resume from it if it exists.
+
+    The finished demonstration is also left at ``checkpoint`` (a complete demonstration file).
+    """
+    steps = episode_steps or paper_episode_steps(env_id)
+    config.check_episode(steps)
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=seed)
+    model = env.model
+    demo = Demonstration(
+        env_id=env_id,
+        seed=seed,
+        initial_state=read_state(model, env.data),
+        goal=env.goal,
+        layout=np.array([model.nq, model.nv, model.nu, state_size(model)]),
+        config={**dataclasses.asdict(config), "episode_steps": steps},
+        versions=library_versions(),
+    )
+    engine = RolloutEngine(env.task, chunk=min(config.population, 1024), nthread=nthread)
+    planner = Planner(config, engine, steps, _planner_rng(seed))
+    if checkpoint is not None and Path(checkpoint).exists():
+        demo = _resume(Path(checkpoint), demo, planner)
+        if demo.steps:
+            env.set_state(Snapshot(demo.states[-1], demo.goal, demo.steps))
+
+    bar = tqdm(total=steps, initial=demo.steps, desc=env_id, unit="step", disable=not progress, dynamic_ncols=True)
+    try:
+        for t in range(demo.steps, steps):
+            action, stats = planner.plan(env.get_state(), t)
+            _, reward, _, _, info = env.step(action)
+            demo.record(
+                action,
+                read_state(model, env.data),
+                reward,
+                info["is_success"],
+                stats.best_scores,
+                stats.seconds,
+                stats.simulated_steps,
+            )
+            if checkpoint is not None:
+                _save_checkpoint(Path(checkpoint), demo, planner)
+            bar.update(1)
+            bar.set_postfix(
+                best=f"{stats.best_scores[-1]:.2f}",
+                success=int(info["is_success"]),
+                solved_steps=int(sum(demo.success)),
+                sim_sps=f"{stats.simulated_steps / stats.seconds:.0f}",
+            )
+    finally:
+        bar.close()
+        engine.close()
+    return demo
+
+
+def _save_checkpoint(path: Path, demo: Demonstration, planner: Planner) -> None:
+    state = planner.state_dict()
+    extra = {
+        CHECKPOINT_KEY: np.array(
+            json.dumps(
+                {
+                    "previous_action": state["previous_action"].tolist(),
+                    "has_best": state["previous_best"] is not None,
+                    "rng": state["rng"],
+                }
+            )
+        ),
+        "checkpoint_previous_best": np.zeros((0,)) if state["previous_best"] is None else state["previous_best"],
+    }
+    demo.save(path, extra)
+
+
+def _resume(path: Path, fresh: Demonstration, planner: Planner) -> Demonstration:
+    arrays = load_arrays(path)
+    stored = load_demonstration(path)
+    for name in ("env_id", "seed"):
+        if getattr(stored, name) != getattr(fresh, name):
+            raise DemonstrationError(
+                f"{path}: checkpoint is for {name} {getattr(stored, name)!r}, not {getattr(fresh, name)!r}"
+            )
+    if stored.config != fresh.config:
+        raise DemonstrationError(f"{path}: checkpoint was made with another planner configuration")
+    if not np.array_equal(stored.initial_state, fresh.initial_state) or not np.array_equal(stored.goal, fresh.goal):
+        raise DemonstrationError(f"{path}: checkpoint starts from another state than this seed's reset")
+    if stored.steps and CHECKPOINT_KEY in arrays:
+        meta = json.loads(str(arrays[CHECKPOINT_KEY]))
+        planner.load_state_dict(
+            {
+                "previous_action": meta["previous_action"],
+                "previous_best": arrays["checkpoint_previous_best"] if meta["has_best"] else None,
+                "rng": meta["rng"],
+            }
+        )
+    elif stored.steps:
+        raise DemonstrationError(f"{path}: a finished demonstration without planner state cannot be resumed")
+    return stored

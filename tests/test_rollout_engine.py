@@ -1,0 +1,104 @@
+"""The batched engine equals a plain sequential env.step loop, bit for bit."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import dexterity  # noqa: F401
+from dexterity.sim.rollout import RolloutEngine
+from dexterity.sim.state import Snapshot, read_state
+
+
+def sequential(env, snapshot, actions):
+    """The slow, obvious reference: set_state, then env.step for every action."""
+    rewards, success, states = np.empty(actions.shape[:2]), np.empty(actions.shape[:2]), []
+    for i, row in enumerate(actions):
+        env.set_state(snapshot)
+        row_states = []
+        for s, action in enumerate(row):
+            _, rewards[i, s], _, _, info = env.step(action)
+            success[i, s] = info["is_success"]
+            row_states.append(read_state(env.model, env.data))
+        states.append(row_states)
+    return rewards, success, np.array(states)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "chunk", "nthread"),
+    [
+        ("EggHandOver-v0", 4, 1),
+        ("PenCatchUnderarm-v0", 3, 2),
+        ("TwoBlockCatchUnderArm-v0", 16, 0),
+        ("PenSpin-v0", 2, 2),
+    ],
+)
+def test_engine_equals_sequential_env_steps(env_id, chunk, nthread):
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=2)
+    env.step(env.action_space.sample())
+    snapshot = env.get_state()
+    actions = np.random.default_rng(1).uniform(-1, 1, (5, 3, env.action_space.shape[0]))
+    with RolloutEngine(env.task, chunk=chunk, nthread=nthread) as engine:
+        result = engine.rollout(snapshot, actions, record_states=True)
+        assert engine.steps_simulated == 15
+    rewards, success, states = sequential(env, snapshot, actions)
+    np.testing.assert_array_equal(result.rewards, rewards)
+    np.testing.assert_array_equal(result.success, success)
+    np.testing.assert_array_equal(result.states, states)
+    assert not result.diverged.any()
+
+
+def test_results_do_not_depend_on_thread_count_or_chunking():
+    env = gym.make("BlockCatchOverarm-v0").unwrapped
+    env.reset(seed=0)
+    snapshot = env.get_state()
+    actions = np.random.default_rng(3).uniform(-1, 1, (7, 2, 52))
+    results = []
+    for chunk, nthread in ((7, 1), (2, 2), (3, 0)):
+        with RolloutEngine(env.task, chunk=chunk, nthread=nthread) as engine:
+            results.append(engine.rollout(snapshot, actions))
+    for other in results[1:]:
+        np.testing.assert_array_equal(other.rewards, results[0].rewards)
+
+
+def test_diverged_rows_are_marked():
+    env = gym.make("EggHandOver-v0").unwrapped
+    env.reset(seed=0)
+    state = env.get_state().state.copy()
+    qvel_start = 1 + env.model.nq  # time, qpos, then qvel in the integration state
+    state[qvel_start + 48 : qvel_start + 51] = 1e30  # the egg flies off at an absurd speed
+    exploding = Snapshot(state, env.goal, 0)
+    with RolloutEngine(env.task, chunk=2, nthread=1) as engine:
+        result = engine.rollout(exploding, np.zeros((2, 2, 40)))
+        healthy = engine.rollout(env.get_state(), np.zeros((2, 2, 40)))
+    assert result.diverged.all()
+    assert not healthy.diverged.any()
+
+
+@pytest.mark.parametrize(
+    ("shape", "message"),
+    [((4, 3, 52), r"actions must be \(N, tau, 40\), got shape \(4, 3, 52\)"), ((4, 40), "actions must be")],
+)
+def test_bad_actions_are_refused(shape, message):
+    env = gym.make("EggHandOver-v0").unwrapped
+    env.reset(seed=0)
+    with RolloutEngine(env.task, chunk=2, nthread=1) as engine, pytest.raises(ValueError, match=message):
+        engine.rollout(env.get_state(), np.zeros(shape))
+
+
+def test_foreign_snapshot_and_nan_are_refused():
+    env = gym.make("EggHandOver-v0").unwrapped
+    env.reset(seed=0)
+    other = gym.make("PenSpin-v0").unwrapped
+    other.reset(seed=0)
+    with RolloutEngine(env.task, chunk=2, nthread=1) as engine:
+        with pytest.raises(ValueError, match="another environment"):
+            engine.rollout(other.get_state(), np.zeros((1, 1, 40)))
+        bad = np.zeros((1, 1, 40))
+        bad[0, 0, 0] = np.nan
+        with pytest.raises(ValueError, match="NaN or inf"):
+            engine.rollout(env.get_state(), bad)
+    with pytest.raises(ValueError, match="chunk must be at least 1"):
+        RolloutEngine(env.task, chunk=0)

@@ -1,0 +1,94 @@
+"""Closed-loop runs: the demonstration they record, checkpoints and exact resume."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import dexterity  # noqa: F401
+from dexterity.data.demonstration import DemonstrationError, load_demonstration
+from dexterity.planning import planner as planner_module
+from dexterity.planning.config import preset
+from dexterity.planning.runner import plan_episode
+from dexterity.sim.state import Snapshot, read_state
+
+TINY = preset("paper", horizon=2, iterations=2, population=20, elite_frac=0.1, schedule="constant")
+STEPS = 4
+
+
+def same_demonstration(a, b) -> None:
+    for field in ("actions", "states", "rewards", "success", "plan_best_scores", "plan_sim_steps"):
+        np.testing.assert_array_equal(np.array(getattr(a, field)), np.array(getattr(b, field)), err_msg=field)
+    assert a.config == b.config and a.seed == b.seed and a.env_id == b.env_id
+
+
+def test_demonstration_replays_in_the_environment(tmp_path):
+    demo = plan_episode("EggHandOver-v0", TINY, seed=3, episode_steps=STEPS, progress=False)
+    assert demo.steps == STEPS and len(demo.plan_best_scores) == STEPS
+    assert demo.plan_sim_steps == [2 * 20 * 2] * STEPS
+    assert demo.versions["mujoco"] and demo.config["episode_steps"] == STEPS
+    env = gym.make("EggHandOver-v0").unwrapped
+    env.reset(seed=3)
+    np.testing.assert_array_equal(read_state(env.model, env.data), demo.initial_state)
+    env.set_state(Snapshot(demo.initial_state, demo.goal, 0))
+    for action, state, reward in zip(demo.actions, demo.states, demo.rewards):
+        _, r, *_ = env.step(action)
+        assert r == reward
+        np.testing.assert_array_equal(read_state(env.model, env.data), state)
+
+
+def test_same_seed_same_demonstration():
+    a = plan_episode("BlockHandOver-v0", TINY, seed=1, episode_steps=3, progress=False)
+    b = plan_episode("BlockHandOver-v0", TINY, seed=1, episode_steps=3, progress=False)
+    same_demonstration(a, b)
+
+
+def test_interrupted_run_resumes_to_the_same_demonstration(tmp_path, monkeypatch):
+    uninterrupted = plan_episode("PenCatchUnderarm-v0", TINY, seed=2, episode_steps=STEPS, progress=False)
+    checkpoint = tmp_path / "run.npz"
+    original_plan = planner_module.Planner.plan
+
+    def interrupt_at_step_2(self, snapshot, t):
+        if t == 2:
+            raise KeyboardInterrupt  # Ctrl-C in the middle of planning
+        return original_plan(self, snapshot, t)
+
+    monkeypatch.setattr(planner_module.Planner, "plan", interrupt_at_step_2)
+    with pytest.raises(KeyboardInterrupt):
+        plan_episode("PenCatchUnderarm-v0", TINY, seed=2, episode_steps=STEPS, checkpoint=checkpoint, progress=False)
+    assert load_demonstration(checkpoint).steps == 2  # a valid checkpoint was left behind
+    monkeypatch.setattr(planner_module.Planner, "plan", original_plan)
+    resumed = plan_episode(
+        "PenCatchUnderarm-v0", TINY, seed=2, episode_steps=STEPS, checkpoint=checkpoint, progress=False
+    )
+    same_demonstration(resumed, uninterrupted)
+    same_demonstration(load_demonstration(checkpoint), uninterrupted)
+
+
+def test_checkpoint_of_another_run_is_refused(tmp_path):
+    checkpoint = tmp_path / "run.npz"
+    plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
+    with pytest.raises(DemonstrationError, match="seed 0, not 1"):
+        plan_episode("EggHandOver-v0", TINY, seed=1, episode_steps=2, checkpoint=checkpoint, progress=False)
+    with pytest.raises(DemonstrationError, match="another planner configuration"):
+        plan_episode(
+            "EggHandOver-v0",
+            TINY.with_overrides(beta=0.5),
+            seed=0,
+            episode_steps=2,
+            checkpoint=checkpoint,
+            progress=False,
+        )
+
+
+def test_finished_checkpoint_returns_without_planning(tmp_path, monkeypatch):
+    checkpoint = tmp_path / "run.npz"
+    first = plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
+
+    def must_not_plan(*args):
+        raise AssertionError("a finished run planned again")
+
+    monkeypatch.setattr(planner_module.Planner, "plan", must_not_plan)
+    again = plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
+    same_demonstration(first, again)
