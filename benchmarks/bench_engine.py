@@ -1,0 +1,160 @@
+"""The batched rollout engine against the physics limit and against the obvious alternative.
+
+(a) engine environment steps per second with all cores, as a ratio to single-thread raw
+    ``mj_step`` (20 substeps per environment step) times the number of cores; target >= 0.85.
+(b) one planning iteration (N rows x tau steps from one snapshot) on the engine versus
+    Gymnasium's ``AsyncVectorEnv`` of our environments with ``set_state``; target >= 3x.
+(c) planner overhead (sampling, coupling, sorting: the time outside the engine) as a fraction
+    of a planning step; target < 5%.
+Each ratio is the median over repeats of the two sides measured back to back, so that load
+changes on a shared machine hit both sides alike.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+import dexterity  # noqa: F401
+from common import write_results
+from dexterity.envs.task import N_SUBSTEPS
+from dexterity.planning.config import preset
+from dexterity.planning.planner import Planner
+from dexterity.sim.rollout import RolloutEngine
+
+FAMILIES = {
+    "hand_over": "EggHandOver-v0",
+    "catch_underarm": "BlockCatchUnderarm-v0",
+    "catch_underarm_hard": "PenCatchUnderarmHard-v0",
+    "catch_overarm": "EggCatchOverarm-v0",
+    "two_object_catch": "TwoEggCatchUnderArm-v0",
+    "manipulate": "HandManipulateBlockFullPaper-v0",
+    "pen_spin": "PenSpin-v0",
+}
+CORES = os.cpu_count() or 1
+
+
+def start(env_id: str):
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=0)
+    return env, env.get_state()
+
+
+def timed(work) -> float:
+    begin = time.perf_counter()
+    work()
+    return time.perf_counter() - begin
+
+
+def engine_vs_raw(env_id: str, rows: int, horizon: int, repeats: int) -> dict:
+    env, snapshot = start(env_id)
+    actions = np.random.default_rng(0).uniform(-1, 1, (rows, horizon, env.model.nu))
+    raw_rows = max(2, rows // 8)
+    data = mujoco.MjData(env.model)
+    controls = env.task.controls(actions[:raw_rows])
+
+    def raw() -> None:
+        for row in controls:
+            mujoco.mj_setState(env.model, data, snapshot.state, mujoco.mjtState.mjSTATE_INTEGRATION)
+            for ctrl in row:
+                data.ctrl[:] = ctrl
+                mujoco.mj_step(env.model, data, nstep=N_SUBSTEPS)
+
+    ratios, engine_sps, raw_sps = [], [], []
+    with RolloutEngine(env.task, chunk=rows, nthread=0) as engine:
+        engine.rollout(snapshot, actions[:, :1])  # warm the pool
+        for _ in range(repeats):
+            e = rows * horizon / timed(lambda: engine.rollout(snapshot, actions))
+            r = raw_rows * horizon / timed(raw)
+            engine_sps.append(e)
+            raw_sps.append(r)
+            ratios.append(e / (r * CORES))
+    return {
+        "env_id": env_id,
+        "rows": rows,
+        "horizon": horizon,
+        "engine_steps_per_second": float(np.median(engine_sps)),
+        "raw_single_thread_steps_per_second": float(np.median(raw_sps)),
+        "ratio_to_cores_x_raw": float(np.median(ratios)),
+    }
+
+
+def engine_vs_async(env_id: str, rows: int, horizon: int, repeats: int) -> dict:
+    env, snapshot = start(env_id)
+    actions = np.random.default_rng(1).uniform(-1, 1, (rows, horizon, env.model.nu))
+    vector = gym.vector.AsyncVectorEnv([lambda: gym.make(env_id)] * CORES)
+    vector.reset(seed=0)
+
+    def async_iteration() -> None:
+        for first in range(0, rows, CORES):
+            vector.call("set_state", snapshot)
+            for s in range(horizon):
+                block = actions[first : first + CORES, s]
+                if len(block) < CORES:
+                    block = np.concatenate([block, np.zeros((CORES - len(block), env.model.nu))])
+                vector.step(block)
+
+    ratios = []
+    with RolloutEngine(env.task, chunk=rows, nthread=0) as engine:
+        for _ in range(repeats):
+            engine_s = timed(lambda: engine.rollout(snapshot, actions))
+            ratios.append(timed(async_iteration) / engine_s)
+    vector.close()
+    return {
+        "env_id": env_id,
+        "rows": rows,
+        "horizon": horizon,
+        "workers": CORES,
+        "speedup_over_async": float(np.median(ratios)),
+    }
+
+
+def planner_overhead(env_id: str, repeats: int) -> dict:
+    env, snapshot = start(env_id)
+    config = preset("quick")
+    fractions = []
+    with RolloutEngine(env.task, chunk=config.population) as engine:
+        planner = Planner(config, engine, 50, np.random.default_rng(0))
+        for t in range(repeats):
+            _, stats = planner.plan(snapshot, t)
+            fractions.append(1.0 - stats.rollout_seconds / stats.seconds)
+    return {"env_id": env_id, "preset": config.name, "overhead_fraction": float(np.median(fractions))}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="fewer rows and repeats")
+    args = parser.parse_args()
+    rows, horizon, repeats = (64, 4, 3) if args.quick else (256, 5, 5)
+    physics = {}
+    for family, env_id in FAMILIES.items():
+        physics[family] = engine_vs_raw(env_id, rows, horizon, repeats)
+        print(
+            f"(a) {family:20s} engine {physics[family]['engine_steps_per_second']:8.0f} steps/s, "
+            f"ratio to {CORES} x raw {physics[family]['ratio_to_cores_x_raw']:.2f}",
+            flush=True,
+        )
+    async_result = engine_vs_async("EggHandOver-v0", rows // 2, horizon, repeats)
+    print(f"(b) engine {async_result['speedup_over_async']:.1f}x faster than AsyncVectorEnv ({CORES} workers)")
+    overhead = planner_overhead("EggHandOver-v0", repeats)
+    print(f"(c) planner overhead {overhead['overhead_fraction']:.1%} of a planning step (preset quick)")
+    path = write_results(
+        "engine",
+        {
+            "method": __doc__.strip(),
+            "cores": CORES,
+            "physics": physics,
+            "async_vector_env": async_result,
+            "planner_overhead": overhead,
+        },
+    )
+    print(f"written {path}")
+
+
+if __name__ == "__main__":
+    main()

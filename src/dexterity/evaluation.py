@@ -1,0 +1,101 @@
+"""Success rates and returns of demonstrations, per environment and method, and their plot."""
+
+from __future__ import annotations
+
+import os
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dexterity.data.demonstration import Demonstration
+
+
+def method_of(demo: Demonstration) -> str:
+    """The planner preset that made it (``scdm`` for the authors' imported trajectories)."""
+    config = demo.config
+    if config.get("source") == "scdm":
+        return "TOPDM (authors)"
+    return f"{config.get('method', 'unknown').upper()} ({config.get('name', 'custom')})"
+
+
+@dataclass(frozen=True)
+class Summary:
+    env_id: str
+    method: str
+    episodes: int
+    solved: int
+    mean_return: float
+    std_return: float
+    mean_sim_steps: float
+    mean_seconds: float
+
+    @property
+    def success_rate(self) -> float:
+        return self.solved / self.episodes
+
+
+def summarise(demos: list[Demonstration]) -> list[Summary]:
+    groups: dict[tuple[str, str], list[Demonstration]] = defaultdict(list)
+    for demo in demos:
+        groups[(demo.env_id, method_of(demo))].append(demo)
+    rows = []
+    for (env_id, method), group in sorted(groups.items()):
+        returns = np.array([sum(d.rewards) for d in group])
+        rows.append(
+            Summary(
+                env_id=env_id,
+                method=method,
+                episodes=len(group),
+                solved=sum(d.solved for d in group),
+                mean_return=float(returns.mean()),
+                std_return=float(returns.std()),
+                mean_sim_steps=float(np.mean([sum(d.plan_sim_steps) for d in group])),
+                mean_seconds=float(np.nanmean([sum(d.plan_seconds) for d in group])),
+            )
+        )
+    return rows
+
+
+def format_table(rows: list[Summary]) -> str:
+    header = f"{'environment':34s} {'method':24s} {'solved':>9s} {'return':>15s} {'sim steps':>11s} {'time/ep':>9s}"
+    lines = [header, "-" * len(header)]
+    for r in rows:
+        lines.append(
+            f"{r.env_id:34s} {r.method:24s} {r.solved:>4d}/{r.episodes:<4d} "
+            f"{r.mean_return:8.2f} ± {r.std_return:5.2f} {r.mean_sim_steps:11.3g} {r.mean_seconds:8.1f}s"
+        )
+    return "\n".join(lines)
+
+
+def plot_summary(rows: list[Summary], path: str | os.PathLike) -> Path:
+    """Grouped bars of success rate per environment and method, as the paper's Figure 3."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    envs = sorted({r.env_id for r in rows})
+    methods = sorted({r.method for r in rows})
+    width = 0.8 / len(methods)
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(envs) + 1), 3.6))
+    for k, method in enumerate(methods):
+        rates = [next((r.success_rate for r in rows if r.env_id == e and r.method == method), np.nan) for e in envs]
+        counts = [
+            next((f"{r.solved}/{r.episodes}" for r in rows if r.env_id == e and r.method == method), "") for e in envs
+        ]
+        x = np.arange(len(envs)) + (k - (len(methods) - 1) / 2) * width
+        bars = ax.bar(x, rates, width, label=method)
+        ax.bar_label(bars, labels=counts, fontsize=7, padding=2)
+    ax.set_xticks(np.arange(len(envs)), [e.removesuffix("-v0") for e in envs], rotation=20, ha="right")
+    ax.set_ylim(0, 1.12)
+    ax.set_ylabel("success rate (last step)")
+    ax.legend(fontsize=8, frameon=False)
+    ax.spines[["top", "right"]].set_visible(False)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path

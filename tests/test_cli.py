@@ -1,0 +1,108 @@
+"""The command line end to end on tiny budgets: plan -> replay -> render -> evaluate."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+TINY = ["--set", "horizon=2", "--set", "iterations=2", "--set", "population=20", "--set", "elite_frac=0.1"]
+
+
+def dexterity(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    result = subprocess.run([sys.executable, "-m", "dexterity.cli", *args], capture_output=True, text=True, timeout=300)
+    if check and result.returncode != 0:
+        raise AssertionError(f"dexterity {' '.join(args)} failed:\n{result.stdout}\n{result.stderr}")
+    return result
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    out = tmp_path_factory.mktemp("plan")
+    result = dexterity(
+        "plan", "EggHandOver-v0", *TINY, "--episodes", "2", "--episode-steps", "3", "--out", str(out), "--no-progress"
+    )
+    return out, result.stdout
+
+
+def test_plan_writes_one_demonstration_per_episode_and_a_summary(planned):
+    out, stdout = planned
+    files = sorted(out.glob("*.npz"))
+    assert [f.name for f in files] == ["EggHandOver-v0_quick_seed0.npz", "EggHandOver-v0_quick_seed1.npz"]
+    assert "EggHandOver-v0" in stdout and "/2" in stdout and "sim steps" in stdout
+
+
+def test_plan_again_resumes_finished_episodes_without_replanning(planned):
+    out, _ = planned
+    before = {f: f.stat().st_mtime_ns for f in out.glob("*.npz")}
+    dexterity(
+        "plan", "EggHandOver-v0", *TINY, "--episodes", "2", "--episode-steps", "3", "--out", str(out), "--no-progress"
+    )
+    assert {f: f.stat().st_mtime_ns for f in out.glob("*.npz")} == before
+
+
+def test_replay_reproduces(planned):
+    out, _ = planned
+    result = dexterity("replay", str(out))
+    assert result.stdout.count("reproduced") == 2 and "NOT" not in result.stdout
+    assert "max divergence 0.00e+00" in result.stdout
+
+
+@pytest.mark.render
+@pytest.mark.parametrize("suffix", [".mp4", ".gif"])
+def test_render_writes_a_moving_video(planned, tmp_path, suffix):
+    out, _ = planned
+    video = tmp_path / f"demo{suffix}"
+    dexterity(
+        "render",
+        str(out / "EggHandOver-v0_quick_seed0.npz"),
+        str(out / "EggHandOver-v0_quick_seed1.npz"),
+        "-o",
+        str(video),
+        "--width",
+        "320",
+        "--height",
+        "240",
+    )
+    frames = iio.imread(video) if suffix == ".mp4" else np.stack(list(iio.imiter(video)))
+    assert frames.shape[0] >= 2 and frames.shape[2] == 640  # two clips side by side, 4 frames each
+    assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).max() > 0
+
+
+def test_evaluate_prints_a_table_and_writes_a_plot(planned, tmp_path):
+    out, _ = planned
+    plot = tmp_path / "summary.png"
+    result = dexterity("evaluate", str(out), "--plot", str(plot))
+    assert "TOPDM (quick)" in result.stdout and "EggHandOver-v0" in result.stdout
+    image = iio.imread(plot)
+    assert image.ndim == 3 and image.shape[0] > 100
+
+
+def test_user_errors_exit_2_with_one_line(tmp_path):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip file")
+    cases = [
+        (["plan", "EggHandover-v0"], "unknown environment id 'EggHandover-v0'"),
+        (["plan", "EggHandOver-v0", "--set", "horizn=3"], "unknown planner setting(s) horizn"),
+        (["plan", "EggHandOver-v0", "--set", "elite_frac=0.03", "--preset", "paper"], "does not divide"),
+        (["replay", str(bad)], "truncated or corrupt"),
+        (["render", str(bad), "-o", str(tmp_path / "x.avi")], "truncated or corrupt"),
+    ]
+    for args, message in cases:
+        result = dexterity(*args, check=False)
+        assert result.returncode == 2, (args, result.stderr)
+        assert message in result.stderr and "Traceback" not in result.stderr
+
+
+def test_every_subcommand_has_help():
+    for command in ("envs", "plan", "replay", "render", "evaluate", "bench", "import-scdm", "export-minari", "demo"):
+        assert "usage: dexterity " + command in dexterity(command, "--help").stdout
+
+
+def test_envs_lists_every_id():
+    stdout = dexterity("envs").stdout
+    assert "TwoPenCatchUnderArmSparse-v0" in stdout and "PenSpin-v0" in stdout
+    assert len(stdout.strip().splitlines()) == 1 + 35
