@@ -11,7 +11,7 @@ export MUJOCO_GL ?= egl
 $(VENV)/.installed: pyproject.toml scripts/install-system-deps.sh
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[dev,video,plot]"
+	$(PY) -m pip install -q -e ".[dev,video,plot,datasets]"
 	PYTHON=$(PY) bash scripts/install-system-deps.sh
 	touch $@
 

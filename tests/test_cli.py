@@ -106,3 +106,54 @@ def test_envs_lists_every_id():
     stdout = dexterity("envs").stdout
     assert "TwoPenCatchUnderArmSparse-v0" in stdout and "PenSpin-v0" in stdout
     assert len(stdout.strip().splitlines()) == 1 + 35
+
+
+def test_import_scdm_raw_pickles_match_the_provided_conversions(scdm_data, tmp_path):
+    from dexterity.data.demonstration import load_demonstration
+
+    raw, npz = tmp_path / "raw", tmp_path / "npz"
+    names = ["success_1", "success_2", "failure_1"]
+    dexterity(
+        "import-scdm", *[str(scdm_data / "raw" / "EggHandOver-v0" / f"{n}.pkl") for n in names], "--out", str(raw)
+    )
+    dexterity(
+        "import-scdm", *[str(scdm_data / "prerun" / "EggHandOver-v0" / f"{n}.npz") for n in names], "--out", str(npz)
+    )
+    for name in names:
+        a = load_demonstration(raw / "EggHandOver-v0" / f"{name}.npz")
+        b = load_demonstration(npz / "EggHandOver-v0" / f"{name}.npz")
+        np.testing.assert_array_equal(np.array(a.states), np.array(b.states))
+        np.testing.assert_array_equal(np.array(a.actions), np.array(b.actions))
+        assert a.rewards == b.rewards and a.success == b.success
+    replayed = dexterity("replay", str(raw / "EggHandOver-v0" / "success_1.npz"))
+    assert "reproduced" in replayed.stdout and "NOT" not in replayed.stdout
+
+
+def test_import_scdm_refuses_a_malicious_pickle(tmp_path):
+    import os
+    import pickle
+
+    marker = tmp_path / "hacked"
+
+    class Exploit:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    bad = tmp_path / "EggHandOver-v0" / "success_9.pkl"
+    bad.parent.mkdir()
+    bad.write_bytes(pickle.dumps(Exploit()))
+    result = dexterity("import-scdm", str(bad), "--out", str(tmp_path / "out"), check=False)
+    assert result.returncode == 2 and "not on the allow-list" in result.stderr and "system" in result.stderr
+    assert not marker.exists()
+
+
+def test_export_minari_loads_back(planned, tmp_path, monkeypatch):
+    import minari
+
+    out, _ = planned
+    datasets = tmp_path / "datasets"
+    dexterity("export-minari", str(out), "--dataset-id", "dexterity/egg-test-v0", "--data-path", str(datasets))
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(datasets))
+    dataset = minari.load_dataset("dexterity/egg-test-v0")
+    assert dataset.total_episodes == 2
+    assert [len(episode.actions) for episode in dataset.iterate_episodes()] == [3, 3]
