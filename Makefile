@@ -6,12 +6,13 @@ PY := $(VENV)/bin/python
 TORCH_PIN := torch==2.13.0
 export MUJOCO_GL ?= egl
 
-.PHONY: install install-rl demo test test-slow bench lint clean
+.PHONY: install demo test test-slow bench lint clean
 
 $(VENV)/.installed: pyproject.toml scripts/install-system-deps.sh
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[dev,video,plot,datasets]"
+	$(PY) -m pip install -q "$(TORCH_PIN)"
+	$(PY) -m pip install -q -e ".[dev,video,plot,datasets,rl]" "$(TORCH_PIN)"
 	PYTHON=$(PY) bash scripts/install-system-deps.sh
 	touch $@
 
@@ -27,7 +28,7 @@ test-slow: install
 	$(PY) -m pytest -q -m slow
 
 bench: install
-	cd benchmarks && ../$(PY) bench_env_step.py
+	$(VENV)/bin/dexterity bench
 
 lint: install
 	$(VENV)/bin/ruff check src tests benchmarks

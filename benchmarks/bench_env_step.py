@@ -67,7 +67,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--repeats", type=int, default=21)
+    parser.add_argument("--quick", action="store_true", help="5 repeats")
     args = parser.parse_args()
+    if args.quick:
+        args.repeats = 5
     rows = {family: measure(env_id, args.steps, args.repeats) for family, env_id in FAMILIES.items()}
     print(f"{'family':22s} {'env steps/s':>12s} {'raw steps/s':>12s} {'overhead':>9s}")
     for family, row in rows.items():

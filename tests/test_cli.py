@@ -98,7 +98,20 @@ def test_user_errors_exit_2_with_one_line(tmp_path):
 
 
 def test_every_subcommand_has_help():
-    for command in ("envs", "plan", "replay", "render", "evaluate", "bench", "import-scdm", "export-minari", "demo"):
+    commands = (
+        "envs",
+        "plan",
+        "replay",
+        "render",
+        "evaluate",
+        "bench",
+        "import-scdm",
+        "export-minari",
+        "train",
+        "rollout-policy",
+        "demo",
+    )
+    for command in commands:
         assert "usage: dexterity " + command in dexterity(command, "--help").stdout
 
 
@@ -157,3 +170,27 @@ def test_export_minari_loads_back(planned, tmp_path, monkeypatch):
     dataset = minari.load_dataset("dexterity/egg-test-v0")
     assert dataset.total_episodes == 2
     assert [len(episode.actions) for episode in dataset.iterate_episodes()] == [3, 3]
+
+
+@pytest.mark.render
+def test_train_then_watch_the_policy_past_250_steps(tmp_path, scdm_data):
+    pytest.importorskip("stable_baselines3")
+    run = tmp_path / "td3"
+    result = dexterity(
+        "train",
+        "PenSpin-v0",
+        "--demos",
+        str(scdm_data / "penspin_demos"),
+        "--preset",
+        "tiny",
+        "--steps",
+        "300",
+        "--out",
+        str(run),
+    )
+    assert (run / "policy.pt").is_file() and (run / "curve.csv").is_file()
+    assert "300 steps" in result.stdout
+    video = tmp_path / "spin.gif"
+    watched = dexterity("rollout-policy", str(run), "--steps", "260", "--video", str(video))
+    assert "260 steps: return" in watched.stdout
+    assert len(list(iio.imiter(video))) > 1

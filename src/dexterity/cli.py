@@ -167,6 +167,29 @@ def cmd_export_minari(args: argparse.Namespace) -> None:
     print(f"dataset {args.dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps")
 
 
+def cmd_train(args: argparse.Namespace) -> None:
+    from dexterity.rl import preset as td3_preset
+    from dexterity.rl import train
+
+    config = td3_preset(args.preset, **_parse_overrides(args.set))
+    result = train(args.env_id, config, args.demos, args.seed, args.out, args.steps, torch_threads=args.threads)
+    last = result.curve[-1] if result.curve else None
+    print(f"{result.steps} steps -> {result.out_dir} (checkpoint, policy, curve.csv, curve.png)")
+    if last is not None:
+        print(
+            f"last evaluation at step {last.step}: return {last.eval_return:.1f}, spinning {last.spin_steps:.0f} steps"
+        )
+
+
+def cmd_rollout_policy(args: argparse.Namespace) -> None:
+    from dexterity.rl import rollout_policy
+
+    episode = rollout_policy(args.checkpoint, args.steps, args.video, seed=args.seed)
+    print(f"{args.steps} steps: return {episode.total_return:.1f}, longest spin {episode.spin_steps} steps")
+    if args.video:
+        print(f"video -> {args.video}")
+
+
 def cmd_demo(args: argparse.Namespace) -> None:
     """The README's main job: plan an easy task with the quick preset, then film it."""
     from dexterity.planning.config import preset
@@ -234,6 +257,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("demos", nargs="+")
     p.add_argument("--dataset-id", required=True)
     p.add_argument("--data-path", help="where Minari keeps datasets (default: its own)")
+
+    p = add("train", cmd_train, "TD3 with demonstration restarts and action coupling (needs the rl extra)")
+    p.add_argument("env_id")
+    p.add_argument("--demos", nargs="*", default=[], help="demonstration files or folders (ours or the authors')")
+    p.add_argument("--preset", default="paper", help="paper, paper-no-coupling, td3-only, paper-text, tiny")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a TD3 setting")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=None, help="environment steps (default: the preset's, 10M)")
+    p.add_argument("--out", default="runs/td3", help="run folder; an unfinished run there is resumed")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+
+    p = add("rollout-policy", cmd_rollout_policy, "run a trained policy, past the 250-step limit, optionally filmed")
+    p.add_argument("checkpoint", help="run folder, policy.pt or checkpoint.pt")
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--video", help=".mp4 or .gif")
+    p.add_argument("--seed", type=int, default=0)
 
     p = add("demo", cmd_demo, "the main job: plan an easy task with the quick preset and film it")
     p.add_argument("--env-id", default=DEMO_ENV)

@@ -64,9 +64,9 @@ _UNDERARM = SceneLayout(
     object_starts=((1.0, 0.35, 0.40),),
     floor_z=-1.0,
 )
-_TWO_HAND_CAMERA = Camera(lookat=(1.0, 0.72, 0.2), distance=0.95, azimuth=0.0, elevation=-25.0)
+_TWO_HAND_CAMERA = Camera(lookat=(1.0, 0.73, 0.2), distance=0.72, azimuth=0.0, elevation=-22.0)
 _ONE_HAND_CAMERA = Camera(lookat=(1.0, 0.92, 0.2), distance=0.55, azimuth=0.0, elevation=-35.0)
-_CATCH_CAMERA = Camera(lookat=(1.0, 0.68, 0.3), distance=1.05, azimuth=0.0, elevation=-20.0)
+_CATCH_CAMERA = Camera(lookat=(1.0, 0.68, 0.3), distance=0.9, azimuth=0.0, elevation=-20.0)
 _CATCH = {"pos_weight": 50.0, "reward_scale": 0.2}
 
 FAMILIES: dict[str, Family] = {

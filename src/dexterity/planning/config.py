@@ -125,8 +125,8 @@ PRESETS: dict[str, PlannerConfig] = {
         mask_after_termination=True,
         name="humanoid",
     ),
-    # solves the easier tasks on a 2-core laptop in minutes: 1/50 of the paper's rollouts
-    "quick": PAPER.with_overrides(horizon=10, iterations=4, population=100, elite_frac=0.1, name="quick"),
+    # a 2-core laptop: 1/25 of the paper's rollouts (about 0.8M environment steps per 50-step episode)
+    "quick": PAPER.with_overrides(horizon=10, iterations=8, population=200, name="quick"),
     # ablations of section 5.3: modification 1 only; 1 + 2; all three (= paper)
     "ablation-mod1": PAPER.with_overrides(carry_over=False, noise_frac=1.0, name="ablation-mod1"),
     "ablation-mod12": PAPER.with_overrides(noise_frac=1.0, name="ablation-mod12"),
