@@ -21,21 +21,12 @@ import mujoco
 import numpy as np
 
 import dexterity  # noqa: F401
-from common import write_results
+from common import FAMILIES, write_results
 from dexterity.envs.task import N_SUBSTEPS
 from dexterity.planning.config import preset
 from dexterity.planning.planner import Planner
 from dexterity.sim.rollout import RolloutEngine
 
-FAMILIES = {
-    "hand_over": "EggHandOver-v0",
-    "catch_underarm": "BlockCatchUnderarm-v0",
-    "catch_underarm_hard": "PenCatchUnderarmHard-v0",
-    "catch_overarm": "EggCatchOverarm-v0",
-    "two_object_catch": "TwoEggCatchUnderArm-v0",
-    "manipulate": "HandManipulateBlockFullPaper-v0",
-    "pen_spin": "PenSpin-v0",
-}
 CORES = os.cpu_count() or 1
 
 

@@ -14,18 +14,8 @@ import mujoco
 import numpy as np
 
 import dexterity  # noqa: F401
-from common import median_seconds, write_results
+from common import FAMILIES, median_seconds, write_results
 from dexterity.envs.task import N_SUBSTEPS
-
-FAMILIES = {
-    "hand_over": "EggHandOver-v0",
-    "catch_underarm": "BlockCatchUnderarm-v0",
-    "catch_underarm_hard": "PenCatchUnderarmHard-v0",
-    "catch_overarm": "EggCatchOverarm-v0",
-    "two_object_catch": "TwoEggCatchUnderArm-v0",
-    "manipulate": "HandManipulateBlockFullPaper-v0",
-    "pen_spin": "PenSpin-v0",
-}
 
 
 def measure(env_id: str, steps: int, repeats: int) -> dict:

@@ -14,6 +14,17 @@ from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
+# one representative id per scene family
+FAMILIES = {
+    "hand_over": "EggHandOver-v0",
+    "catch_underarm": "BlockCatchUnderarm-v0",
+    "catch_underarm_hard": "PenCatchUnderarmHard-v0",
+    "catch_overarm": "EggCatchOverarm-v0",
+    "two_object_catch": "TwoEggCatchUnderArm-v0",
+    "manipulate": "HandManipulateBlockFullPaper-v0",
+    "pen_spin": "PenSpin-v0",
+}
+
 
 def machine() -> dict:
     cpu = platform.processor()

@@ -29,6 +29,7 @@ from dexterity.data.convert import convert_scdm
 from dexterity.data.demonstration import Demonstration, load_demonstration
 from dexterity.envs.registry import task_spec
 from dexterity.envs.task import Task
+from dexterity.sim.state import frozen_copy
 
 SCDM_KEYS = ("time", "qpos", "qvel", "actions")
 
@@ -43,9 +44,7 @@ class RestartPoint:
 
     def __post_init__(self) -> None:
         for name in ("state", "previous_action"):
-            array = np.array(getattr(self, name), dtype=np.float64, copy=True)
-            array.flags.writeable = False
-            object.__setattr__(self, name, array)
+            object.__setattr__(self, name, frozen_copy(getattr(self, name)))
 
 
 def expand_paths(paths: Sequence[str | os.PathLike]) -> list[Path]:

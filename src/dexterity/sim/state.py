@@ -15,7 +15,8 @@ import numpy as np
 INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
-def _frozen(array: np.ndarray) -> np.ndarray:
+def frozen_copy(array: np.ndarray) -> np.ndarray:
+    """A read-only float64 copy: stored states must not change under whoever holds them."""
     out = np.array(array, dtype=np.float64, copy=True)
     out.flags.writeable = False
     return out
@@ -30,8 +31,8 @@ class Snapshot:
     step: int
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "state", _frozen(self.state))
-        object.__setattr__(self, "goal", _frozen(self.goal))
+        object.__setattr__(self, "state", frozen_copy(self.state))
+        object.__setattr__(self, "goal", frozen_copy(self.goal))
         object.__setattr__(self, "step", int(self.step))
 
     def __eq__(self, other: object) -> bool:
