@@ -194,3 +194,38 @@ def test_train_then_watch_the_policy_past_250_steps(tmp_path, scdm_data):
     watched = dexterity("rollout-policy", str(run), "--steps", "260", "--video", str(video))
     assert "260 steps: return" in watched.stdout
     assert len(list(iio.imiter(video))) > 1
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
+def test_killed_plan_resumes_to_the_uninterrupted_demonstration(tmp_path, sig):
+    import signal
+    import time
+
+    from dexterity.data.demonstration import DemonstrationError, load_demonstration
+
+    budget = [*TINY, "--set", "population=60", "--set", "elite_frac=0.05", "--episode-steps", "8", "--no-progress"]
+    straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
+    dexterity("plan", "BlockHandOver-v0", *budget, "--out", str(straight))
+    command = [sys.executable, "-m", "dexterity.cli", "plan", "BlockHandOver-v0", *budget, "--out", str(interrupted)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    checkpoint = interrupted / "BlockHandOver-v0_quick_seed0.npz"
+    deadline = time.monotonic() + 120
+    steps = 0
+    while time.monotonic() < deadline and process.poll() is None:
+        try:
+            steps = load_demonstration(checkpoint).steps if checkpoint.exists() else 0
+        except DemonstrationError:
+            pass  # a checkpoint is never seen half-written, but it may vanish between exists() and load
+        if steps >= 2:
+            break
+        time.sleep(0.05)
+    process.send_signal(getattr(signal, sig))
+    process.communicate(timeout=60)
+    left = load_demonstration(checkpoint).steps  # valid after the interruption
+    assert 1 <= left <= 8
+    dexterity("plan", "BlockHandOver-v0", *budget, "--out", str(interrupted))
+    a = load_demonstration(straight / "BlockHandOver-v0_quick_seed0.npz")
+    b = load_demonstration(checkpoint)
+    np.testing.assert_array_equal(np.array(a.actions), np.array(b.actions))
+    np.testing.assert_array_equal(np.array(a.states), np.array(b.states))
+    assert a.rewards == b.rewards
