@@ -33,6 +33,9 @@ MAX_SPEED = 0.1
 
 class PointMassTask:
     goal_size = 2
+    n_substeps = 20
+    fields = ("qpos", "qvel")
+    fields_before = ()
 
     def __init__(self) -> None:
         self.model = mujoco.MjModel.from_xml_string(XML)
@@ -45,3 +48,7 @@ class PointMassTask:
         speed = np.linalg.norm(qvel[..., :2], axis=-1)
         success = ((distance < TOLERANCE) & (speed < MAX_SPEED)).astype(np.float64)
         return np.exp(-20.0 * distance) * np.exp(-speed), success
+
+    def outcome(self, now, before, goal):
+        reward, success = self.evaluate(now["qpos"], now["qvel"], None, goal)
+        return reward, success, np.zeros_like(reward)

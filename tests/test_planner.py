@@ -36,6 +36,11 @@ def test_score_weights_success_bonus_and_divergence():
     assert scores(rewards, success, np.array([True]), config)[0] == -np.inf
     no_bonus = config.with_overrides(success_bonus=False)
     assert scores(rewards, success, np.array([False]), no_bonus)[0] == 14
+    # a termination at step 1 keeps rewards 0 and 1, drops step 2's, when masking is on
+    terminated = np.array([[0.0, 1.0, 0.0]])
+    masked = no_bonus.with_overrides(mask_after_termination=True)
+    assert scores(rewards, success, np.array([False]), masked, terminated)[0] == 2 + 4
+    assert scores(rewards, success, np.array([False]), no_bonus, terminated)[0] == 14
 
 
 def closed_loop(config, seed: int) -> tuple[float, float, np.ndarray]:

@@ -77,14 +77,11 @@ def _plan_runs(env_id: str, config, seeds: Sequence[int], out: Path, episode_ste
 
 
 def cmd_plan(args: argparse.Namespace) -> None:
-    import gymnasium as gym
-
-    import dexterity  # noqa: F401
-    from dexterity.envs.registry import task_spec
+    from dexterity.envs.registry import PLANNING_ENV_IDS, task_spec
     from dexterity.planning.config import preset
 
-    task_spec(args.env_id)
-    gym.spec(args.env_id)
+    if args.env_id not in PLANNING_ENV_IDS:
+        task_spec(args.env_id)  # names the problem
     config = preset(args.preset, **_parse_overrides(args.set))
     _plan_runs(
         args.env_id,

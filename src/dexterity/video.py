@@ -6,10 +6,10 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
 from dexterity.data.demonstration import Demonstration
+from dexterity.envs.registry import make_planning_env
 from dexterity.sim.state import Snapshot
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -17,7 +17,7 @@ VIDEO_SUFFIXES = (".mp4", ".gif")
 
 def demonstration_frames(demo: Demonstration, width: int = 640, height: int = 480) -> list[np.ndarray]:
     """One frame of the initial state and one after every step, camera of the task's family."""
-    env = gym.make(demo.env_id, render_mode="rgb_array", width=width, height=height).unwrapped
+    env = make_planning_env(demo.env_id, render_mode="rgb_array", width=width, height=height)
     try:
         frames = []
         for t, state in enumerate([demo.initial_state, *demo.states]):

@@ -42,6 +42,7 @@ from dexterity.data.demonstration import Demonstration, DemonstrationError
 from dexterity.data.scdm import read_scdm_trajectory
 from dexterity.envs.registry import TASKS, task_spec
 from dexterity.envs.task import Task
+from dexterity.provenance import library_versions
 from dexterity.sim.state import read_state, state_size
 
 __all__ = [
@@ -251,7 +252,6 @@ def convert_record(
     record: dict[str, np.ndarray], env_id: str, source_path: str | os.PathLike, original_path: str | None = None
 ) -> Demonstration:
     """A :class:`Demonstration` of ``env_id`` from checked published arrays (see :func:`read_scdm_record`)."""
-    from dexterity.planning.runner import library_versions
 
     path = Path(source_path)
     kind = record_kind(record)

@@ -149,10 +149,10 @@ def load_arrays(path: str | os.PathLike) -> dict[str, np.ndarray]:
     version = int(arrays["version"])
     if version != FORMAT_VERSION:
         raise _fail(path, f"format version {version}; this dexterity reads version {FORMAT_VERSION}")
-    from dexterity.envs.registry import TASKS
+    from dexterity.envs.registry import PLANNING_ENV_IDS
 
     env_id = str(arrays["env_id"])
-    if env_id not in TASKS:
+    if env_id not in PLANNING_ENV_IDS:
         raise _fail(path, f"unknown environment id {env_id!r}")
     nq, nv, nu, nstate = (int(x) for x in arrays["layout"])
     steps = len(arrays["actions"])

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import gymnasium as gym
 import numpy as np
 
 from dexterity.data.demonstration import Demonstration
+from dexterity.envs.registry import make_planning_env
 from dexterity.sim.state import Snapshot, read_state, state_slices
 
 
@@ -28,12 +28,12 @@ class ReplayReport:
 
 def compared_qpos(env) -> np.ndarray:
     """qpos indices of hands and objects: goal markers fall freely and hold no information."""
-    targets = np.concatenate(env.unwrapped.task.target_qpos)
-    return np.setdiff1d(np.arange(env.unwrapped.model.nq), targets)
+    targets = getattr(env.task, "target_qpos", ())
+    return np.setdiff1d(np.arange(env.model.nq), np.concatenate(targets) if targets else [])
 
 
 def replay(demo: Demonstration) -> ReplayReport:
-    env = gym.make(demo.env_id).unwrapped
+    env = make_planning_env(demo.env_id)
     env.set_state(Snapshot(demo.initial_state, demo.goal, 0))
     qpos = state_slices(env.model)["qpos"]
     joints = compared_qpos(env)

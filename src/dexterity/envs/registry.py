@@ -33,6 +33,21 @@ def _build_registry() -> dict[str, TaskSpec]:
 TASKS: dict[str, TaskSpec] = _build_registry()
 
 
+# environments the planner runs on besides the suite: id -> episode length of the paper
+OTHER_PLANNING_ENVS = {"Humanoid-v5": 1000}
+PLANNING_ENV_IDS = (*TASKS, *OTHER_PLANNING_ENVS)
+
+
+def make_planning_env(env_id: str, **kwargs):
+    """The unwrapped environment with the state API (``get_state``/``set_state``, ``task``)."""
+    if env_id in OTHER_PLANNING_ENVS:
+        from dexterity.envs.humanoid import HumanoidPlanningEnv
+
+        return HumanoidPlanningEnv(**kwargs)
+    task_spec(env_id)
+    return gym.make(env_id, **kwargs).unwrapped
+
+
 def task_spec(env_id: str) -> TaskSpec:
     try:
         return TASKS[env_id]

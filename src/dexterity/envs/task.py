@@ -83,6 +83,10 @@ class Task:
 
     spec: TaskSpec
     model: mujoco.MjModel = field(repr=False)
+    # what the batched rollout engine records (see dexterity.sim.rollout.RolloutTask)
+    n_substeps = N_SUBSTEPS
+    fields = ("qpos", "qvel", "site_xpos")
+    fields_before = ()
 
     def __post_init__(self) -> None:
         family = self.spec.definition
@@ -160,3 +164,8 @@ class Task:
             qvel[..., self.pen_spin_dof], site_xpos[..., self.pen_top, 2], site_xpos[..., self.pen_bottom, 2]
         )
         return reward, np.zeros_like(reward)
+
+    def outcome(self, now, before, goal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`evaluate` for the rollout engine; the suite's episodes never terminate."""
+        reward, success = self.evaluate(now["qpos"], now["qvel"], now["site_xpos"], goal)
+        return reward, success, np.zeros_like(reward)

@@ -46,9 +46,21 @@ def step_weights(horizon: int, tau_scaler: float) -> np.ndarray:
     return tau_scaler ** np.arange(1, horizon + 1, dtype=np.float64)
 
 
-def scores(rewards: np.ndarray, success: np.ndarray, diverged: np.ndarray, config: PlannerConfig) -> np.ndarray:
-    """``sum_j r_j s_j (+ sum_j success_j s_{tau-1-j})``; diverged rows score -inf."""
+def scores(
+    rewards: np.ndarray,
+    success: np.ndarray,
+    diverged: np.ndarray,
+    config: PlannerConfig,
+    terminated: np.ndarray | None = None,
+) -> np.ndarray:
+    """``sum_j r_j s_j (+ sum_j success_j s_{tau-1-j})``; diverged rows score -inf.
+
+    With ``mask_after_termination``, a row's rewards after its first terminating step count 0.
+    """
     weights = step_weights(rewards.shape[1], config.tau_scaler)
+    if config.mask_after_termination and terminated is not None:
+        alive_before = np.cumprod(np.concatenate([np.ones_like(terminated[:, :1]), 1 - terminated[:, :-1]], 1), 1)
+        rewards = rewards * alive_before
     total = rewards @ weights
     if config.success_bonus:
         total = total + success @ weights[::-1]
@@ -108,7 +120,7 @@ class Planner:
         start = time.perf_counter()
         result = self.engine.rollout(snapshot, actions)
         self._rollout_seconds += time.perf_counter() - start
-        return actions, scores(result.rewards, result.success, result.diverged, self.config)
+        return actions, scores(result.rewards, result.success, result.diverged, self.config, result.terminated)
 
     def _sparse_noise(self, means: np.ndarray) -> np.ndarray:
         """Each entry gets ``sigma_n N(0,1)`` with probability ``f_n`` (modification 3)."""

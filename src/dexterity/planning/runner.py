@@ -12,17 +12,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import sys
-from importlib import metadata
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
 from dexterity.data.demonstration import Demonstration, DemonstrationError, load_arrays, load_demonstration
+from dexterity.envs.registry import OTHER_PLANNING_ENVS, make_planning_env, task_spec
 from dexterity.planning.config import PlannerConfig
 from dexterity.planning.planner import Planner
+from dexterity.provenance import library_versions
 from dexterity.sim.rollout import RolloutEngine
 from dexterity.sim.state import Snapshot, read_state, state_size
 
@@ -33,18 +32,9 @@ CHECKPOINT_KEY = "checkpoint_planner"
 
 
 def paper_episode_steps(env_id: str) -> int:
-    family = gym.spec(env_id).kwargs["family"]
-    return PAPER_EPISODE_STEPS.get(family, TWO_HAND_EPISODE_STEPS)
-
-
-def library_versions() -> dict[str, str]:
-    versions = {"python": sys.version.split()[0]}
-    for package in ("dexterity", "mujoco", "gymnasium", "numpy"):
-        try:
-            versions[package] = metadata.version(package)
-        except metadata.PackageNotFoundError:
-            pass
-    return versions
+    if env_id in OTHER_PLANNING_ENVS:
+        return OTHER_PLANNING_ENVS[env_id]
+    return PAPER_EPISODE_STEPS.get(task_spec(env_id).family, TWO_HAND_EPISODE_STEPS)
 
 
 def _planner_rng(seed: int) -> np.random.Generator:
@@ -67,7 +57,7 @@ def plan_episode(
     """
     steps = episode_steps or paper_episode_steps(env_id)
     config.check_episode(steps)
-    env = gym.make(env_id).unwrapped
+    env = make_planning_env(env_id)
     env.reset(seed=seed)
     model = env.model
     demo = Demonstration(
@@ -89,6 +79,8 @@ def plan_episode(
     bar = tqdm(total=steps, initial=demo.steps, desc=env_id, unit="step", disable=not progress, dynamic_ncols=True)
     try:
         for t in range(demo.steps, steps):
+            if _terminal(env):
+                break  # the episode ended (Humanoid fell); the demonstration is shorter
             action, stats = planner.plan(env.get_state(), t)
             _, reward, _, _, info = env.step(action)
             demo.record(
@@ -113,6 +105,12 @@ def plan_episode(
         bar.close()
         engine.close()
     return demo
+
+
+def _terminal(env) -> bool:
+    """Whether the current state ends the episode (the suite's tasks never end early)."""
+    is_terminal = getattr(env, "is_terminal", None)
+    return bool(is_terminal()) if is_terminal is not None else False
 
 
 def _save_checkpoint(path: Path, demo: Demonstration, planner: Planner) -> None:

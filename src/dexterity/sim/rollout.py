@@ -9,21 +9,46 @@ works once per environment step for a whole chunk of rows. Results equal a seque
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Protocol
 
 import mujoco
 import mujoco.batch
 import numpy as np
 
-from dexterity.envs.task import N_SUBSTEPS, Task
 from dexterity.sim.state import Snapshot, state_size
 
 _MJ_WARNING_NUMBER = 1  # batch.warning is (nsim, mjNWARNING, [lastinfo, number])
 
 
+class RolloutTask(Protocol):
+    """What the engine needs of a task (:class:`dexterity.envs.Task` and the Humanoid task).
+
+    ``fields`` are the MjData fields ``outcome`` reads after each environment step, as MuJoCo
+    leaves them after ``mj_step`` (derived fields one substep behind the state);
+    ``fields_before`` those it also needs from before the step (at a rollout's first step, from
+    the snapshot after ``mj_forward``).
+    """
+
+    model: mujoco.MjModel
+    goal_size: int
+    n_substeps: int
+    fields: tuple[str, ...]
+    fields_before: tuple[str, ...]
+
+    def controls(self, actions: np.ndarray) -> np.ndarray: ...
+
+    def outcome(
+        self, now: Mapping[str, np.ndarray], before: Mapping[str, np.ndarray], goal: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(reward, success, terminated)`` of each row's step."""
+        ...
+
+
 @dataclass(frozen=True)
 class RolloutResult:
-    """Per row and environment step: ``rewards``/``success`` ``(N, tau)``; ``diverged (N,)``.
+    """Per row and environment step: ``rewards``/``success``/``terminated`` ``(N, tau)``; ``diverged (N,)``.
 
     A diverged row (MuJoCo warned of bad accelerations and reset it, or its state went
     non-finite) has rewards that mean nothing from the step it diverged on; planners must never
@@ -32,6 +57,7 @@ class RolloutResult:
 
     rewards: np.ndarray
     success: np.ndarray
+    terminated: np.ndarray
     diverged: np.ndarray
     states: np.ndarray | None = None
 
@@ -43,7 +69,7 @@ class RolloutEngine:
     successive chunks, so memory stays bounded for any ``N``.
     """
 
-    def __init__(self, task: Task, chunk: int = 1024, nthread: int = 0) -> None:
+    def __init__(self, task: RolloutTask, chunk: int = 1024, nthread: int = 0) -> None:
         if chunk < 1:
             raise ValueError(f"chunk must be at least 1, got {chunk}")
         if nthread < 0:
@@ -52,9 +78,7 @@ class RolloutEngine:
         self.chunk = chunk
         self._batch = mujoco.batch.Batch(task.model, chunk, nthread)
         self._ctrl = self._batch.bind("ctrl")
-        self._qpos = self._batch.bind("qpos")
-        self._qvel = self._batch.bind("qvel")
-        self._site_xpos = self._batch.bind("site_xpos")
+        self._fields = {name: self._batch.bind(name) for name in {*task.fields, *task.fields_before, "qpos", "qvel"}}
         self.steps_simulated = 0  # environment steps, all rows, over the engine's lifetime
 
     @property
@@ -74,39 +98,38 @@ class RolloutEngine:
         """Run every row of ``actions (N, tau, nu)`` (environment actions) from ``snapshot``."""
         actions = self._checked(snapshot, actions)
         n, tau, _ = actions.shape
-        rewards = np.empty((n, tau))
-        success = np.empty((n, tau))
+        out = {key: np.empty((n, tau)) for key in ("rewards", "success", "terminated")}
         diverged = np.zeros(n, dtype=bool)
         states = np.empty((n, tau, state_size(self.task.model))) if record_states else None
         for start in range(0, n, self.chunk):
             rows = slice(start, min(start + self.chunk, n))
-            self._run_chunk(
-                snapshot,
-                actions[rows],
-                rewards[rows],
-                success[rows],
-                diverged[rows],
-                None if states is None else states[rows],
-            )
+            chunk_out = {key: value[rows] for key, value in out.items()}
+            chunk_states = None if states is None else states[rows]
+            self._run_chunk(snapshot, actions[rows], chunk_out, diverged[rows], chunk_states)
         self.steps_simulated += n * tau
-        return RolloutResult(rewards, success, diverged, states)
+        return RolloutResult(out["rewards"], out["success"], out["terminated"] > 0, diverged, states)
 
-    def _run_chunk(self, snapshot, actions, rewards, success, diverged, states) -> None:
-        batch, m = self._batch, len(actions)
+    def _run_chunk(self, snapshot, actions, out, diverged, states) -> None:
+        batch, m, task = self._batch, len(actions), self.task
         ids = None if m == self.chunk else np.arange(m)
         batch.state[:m] = snapshot.state
         goal = snapshot.goal if snapshot.goal.size else None
+        if task.fields_before:
+            batch.forward(ids)  # derived fields at the snapshot, as set_state leaves them
+        before = {name: self._fields[name][:m].copy() for name in task.fields_before}
         for step in range(actions.shape[1]):
-            before = batch.warning[:m, :, _MJ_WARNING_NUMBER].sum(axis=1)
-            self._ctrl[:m] = self.task.controls(actions[:, step])
+            warnings = batch.warning[:m, :, _MJ_WARNING_NUMBER].sum(axis=1)
+            self._ctrl[:m] = task.controls(actions[:, step])
             try:
-                batch.step(ids, nstep=N_SUBSTEPS)
+                batch.step(ids, nstep=task.n_substeps)
             except mujoco.batch.SimulationError as error:
                 diverged[error.ids] = True
-            qpos, qvel = self._qpos[:m], self._qvel[:m]
-            rewards[:, step], success[:, step] = self.task.evaluate(qpos, qvel, self._site_xpos[:m], goal)
-            diverged |= batch.warning[:m, :, _MJ_WARNING_NUMBER].sum(axis=1) > before
-            diverged |= ~(np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1))
+            now = {name: field[:m] for name, field in self._fields.items()}
+            reward, success, terminated = task.outcome(now, before, goal)
+            out["rewards"][:, step], out["success"][:, step], out["terminated"][:, step] = reward, success, terminated
+            before = {name: now[name].copy() for name in task.fields_before}
+            diverged |= batch.warning[:m, :, _MJ_WARNING_NUMBER].sum(axis=1) > warnings
+            diverged |= ~(np.isfinite(now["qpos"]).all(axis=1) & np.isfinite(now["qvel"]).all(axis=1))
             if states is not None:
                 states[:, step] = batch.state[:m]
 

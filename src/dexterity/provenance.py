@@ -11,12 +11,13 @@ PACKAGES = ("dexterity", "torch", "stable-baselines3", "mujoco", "gymnasium", "n
 
 
 def library_versions() -> dict[str, str]:
+    """Versions of Python and of the libraries results depend on (optional ones when installed)."""
     versions = {"python": sys.version.split()[0]}
     for package in PACKAGES:
         try:
             versions[package] = metadata.version(package)
         except metadata.PackageNotFoundError:
-            versions[package] = "not installed"
+            pass
     return versions
 
 
