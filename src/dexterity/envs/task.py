@@ -21,7 +21,7 @@ SETTLE_STEPS = 10
 PEN_SPIN_AXIS = 3  # qvel index, within the pen's free joint, of the angular velocity about local x
 
 
-def _did_you_mean(kind: str, name: str, known: tuple[str, ...] | list[str]) -> ValueError:
+def _unknown(kind: str, name: str, known: tuple[str, ...] | list[str]) -> ValueError:
     return ValueError(f"unknown {kind} {name!r}; known: {', '.join(known)}")
 
 
@@ -35,15 +35,15 @@ class TaskSpec:
 
     def __post_init__(self) -> None:
         if self.family not in FAMILIES:
-            raise _did_you_mean("task family", self.family, list(FAMILIES))
+            raise _unknown("task family", self.family, list(FAMILIES))
         if self.object not in OBJECTS:
-            raise _did_you_mean("object", self.object, OBJECTS)
+            raise _unknown("object", self.object, OBJECTS)
         if self.object not in self.definition.objects:
             raise ValueError(
                 f"family {self.family!r} has no {self.object!r} variant; it has: {', '.join(self.definition.objects)}"
             )
         if self.reward_type not in REWARD_TYPES:
-            raise _did_you_mean("reward type", self.reward_type, REWARD_TYPES)
+            raise _unknown("reward type", self.reward_type, REWARD_TYPES)
         if not self.definition.has_goal and self.reward_type != "dense":
             raise ValueError(f"family {self.family!r} has only a dense reward")
 
