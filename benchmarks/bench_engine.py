@@ -45,7 +45,7 @@ def timed(work) -> float:
 def engine_vs_raw(env_id: str, rows: int, horizon: int, repeats: int) -> dict:
     env, snapshot = start(env_id)
     actions = np.random.default_rng(0).uniform(-1, 1, (rows, horizon, env.model.nu))
-    raw_rows = max(2, rows // 8)
+    raw_rows = rows  # the same rows: per-row cost depends on the contacts each action makes
     data = mujoco.MjData(env.model)
     controls = env.task.controls(actions[:raw_rows])
 
