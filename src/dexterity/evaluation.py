@@ -52,7 +52,7 @@ def summarise(demos: list[Demonstration]) -> list[Summary]:
                 mean_return=float(returns.mean()),
                 std_return=float(returns.std()),
                 mean_sim_steps=float(np.mean([sum(d.plan_sim_steps) for d in group])),
-                mean_seconds=float(np.nanmean([sum(d.plan_seconds) for d in group])),
+                mean_seconds=float(np.mean([sum(d.plan_seconds) for d in group])),
             )
         )
     return rows
@@ -62,9 +62,12 @@ def format_table(rows: list[Summary]) -> str:
     header = f"{'environment':34s} {'method':24s} {'solved':>9s} {'return':>15s} {'sim steps':>11s} {'time/ep':>9s}"
     lines = [header, "-" * len(header)]
     for r in rows:
+        # imported trajectories do not record their cost: shown as "-"
+        steps = f"{r.mean_sim_steps:11.3g}" if r.mean_sim_steps > 0 else f"{'-':>11s}"
+        seconds = f"{r.mean_seconds:8.1f}s" if np.isfinite(r.mean_seconds) else f"{'-':>9s}"
         lines.append(
             f"{r.env_id:34s} {r.method:24s} {r.solved:>4d}/{r.episodes:<4d} "
-            f"{r.mean_return:8.2f} ± {r.std_return:5.2f} {r.mean_sim_steps:11.3g} {r.mean_seconds:8.1f}s"
+            f"{r.mean_return:8.2f} ± {r.std_return:5.2f} {steps} {seconds}"
         )
     return "\n".join(lines)
 
@@ -91,7 +94,7 @@ def plot_summary(rows: list[Summary], path: str | os.PathLike) -> Path:
     ax.set_xticks(np.arange(len(envs)), [e.removesuffix("-v0") for e in envs], rotation=20, ha="right")
     ax.set_ylim(0, 1.12)
     ax.set_ylabel("success rate (last step)")
-    ax.legend(fontsize=8, frameon=False)
+    ax.legend(fontsize=8, frameon=False, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=min(len(methods), 3))
     ax.spines[["top", "right"]].set_visible(False)
     fig.tight_layout()
     path = Path(path)
