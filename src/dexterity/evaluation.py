@@ -94,11 +94,11 @@ def plot_summary(rows: list[Summary], path: str | os.PathLike) -> Path:
     ax.set_xticks(np.arange(len(envs)), [e.removesuffix("-v0") for e in envs], rotation=20, ha="right")
     ax.set_ylim(0, 1.12)
     ax.set_ylabel("success rate (last step)")
-    ax.legend(fontsize=8, frameon=False, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=min(len(methods), 3))
+    ax.legend(fontsize=8, frameon=False, loc="center left", bbox_to_anchor=(1.0, 0.5))
     ax.spines[["top", "right"]].set_visible(False)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
+    fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
     return path
