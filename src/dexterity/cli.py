@@ -15,17 +15,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from dexterity.data.demonstration import expand_paths
+
 DEMO_ENV = "EggHandOver-v0"
-
-
-def _expand(paths: Sequence[str]) -> list[Path]:
-    """Files as given; a folder stands for the ``.npz`` files inside it (recursively)."""
-    out: list[Path] = []
-    for item in map(Path, paths):
-        out.extend(sorted(p for p in item.rglob("*.npz")) if item.is_dir() else [item])
-    if not out:
-        raise ValueError(f"no demonstration files in {', '.join(paths)}")
-    return out
 
 
 def _parse_overrides(pairs: Sequence[str]) -> dict[str, object]:
@@ -99,7 +91,7 @@ def cmd_replay(args: argparse.Namespace) -> None:
     from dexterity.data.replay import replay
 
     failures = 0
-    for path in _expand(args.demos):
+    for path in expand_paths(args.demos):
         report = replay(load_demonstration(path))
         worst = float(report.divergence.max()) if len(report.divergence) else 0.0
         first_off = next((t for t, d in enumerate(report.divergence) if d > args.tolerance), None)
@@ -123,7 +115,7 @@ def cmd_render(args: argparse.Namespace) -> None:
     from dexterity.data.demonstration import load_demonstration
     from dexterity.video import demonstration_frames, side_by_side, write_video
 
-    clips = [demonstration_frames(load_demonstration(p), args.width, args.height) for p in _expand(args.demos)]
+    clips = [demonstration_frames(load_demonstration(p), args.width, args.height) for p in expand_paths(args.demos)]
     path = write_video(side_by_side(clips), args.output, fps=args.fps)
     print(f"{len(clips)} demonstration(s), {max(len(c) for c in clips)} frames at {args.fps} fps -> {path}")
 
@@ -132,7 +124,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from dexterity.data.demonstration import load_demonstration
     from dexterity.evaluation import format_table, plot_summary, summarise
 
-    rows = summarise([load_demonstration(p) for p in _expand(args.demos)])
+    rows = summarise([load_demonstration(p) for p in expand_paths(args.demos)])
     print(format_table(rows))
     if args.plot:
         print(f"plot -> {plot_summary(rows, args.plot)}")
@@ -160,7 +152,7 @@ def cmd_import_scdm(args: argparse.Namespace) -> None:
 def cmd_export_minari(args: argparse.Namespace) -> None:
     from dexterity.data.minari_export import export_minari
 
-    dataset = export_minari(_expand(args.demos), args.dataset_id, Path(args.data_path) if args.data_path else None)
+    dataset = export_minari(expand_paths(args.demos), args.dataset_id, Path(args.data_path) if args.data_path else None)
     print(f"dataset {args.dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps")
 
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import os
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -209,3 +210,18 @@ def load_demonstration(path: str | os.PathLike, model=None) -> Demonstration:
         plan_seconds=[float(x) for x in arrays["plan_seconds"]],
         plan_sim_steps=[int(x) for x in arrays["plan_sim_steps"]],
     )
+
+
+def expand_paths(paths: Sequence[str | os.PathLike]) -> list[Path]:
+    """Files as given; a folder stands for the ``.npz`` files inside it, recursively, sorted."""
+    files: list[Path] = []
+    for item in map(Path, paths):
+        if item.is_dir():
+            files.extend(sorted(item.rglob("*.npz")))
+        elif item.is_file():
+            files.append(item)
+        else:
+            raise ValueError(f"demonstration path {item} does not exist")
+    if not files:
+        raise ValueError(f"no demonstration files (*.npz) in {', '.join(map(str, paths))}")
+    return files

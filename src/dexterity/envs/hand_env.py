@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from dexterity.envs.actions import checked_action
 from dexterity.envs.goals import single_hand_goal, two_box_goal
 from dexterity.envs.resets import RESET_RULES
 from dexterity.envs.task import N_SUBSTEPS, Task, TaskSpec
@@ -105,7 +106,7 @@ class HandEnv(gym.Env):
         return self._observation(), {"is_success": self._success()}
 
     def step(self, action: np.ndarray):
-        self.data.ctrl[:] = self.task.controls(self._checked_action(action))
+        self.data.ctrl[:] = self.task.controls(checked_action(action, self.action_space.shape))
         before = self._warning_counts()
         mujoco.mj_step(self.model, self.data, nstep=N_SUBSTEPS)
         self._steps += 1
@@ -195,16 +196,6 @@ class HandEnv(gym.Env):
         if not self.family.has_goal:
             return 0.0
         return float(self.task.pose_reward.success(self.task.achieved_goal(self.data.qpos), self._goal))
-
-    def _checked_action(self, action: Any) -> np.ndarray:
-        action = np.asarray(action, dtype=np.float64)
-        expected = self.action_space.shape
-        if action.shape != expected:
-            raise ValueError(f"action has shape {action.shape}, expected {expected}")
-        if not np.all(np.isfinite(action)):
-            bad = np.flatnonzero(~np.isfinite(action))
-            raise ValueError(f"action has non-finite values (NaN or inf) at indices {bad.tolist()}")
-        return action
 
     def _warning_counts(self) -> np.ndarray:
         return self.data.warning.number[_UNSTABLE_INDEX]

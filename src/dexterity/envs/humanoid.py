@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from dexterity.envs.actions import ControlMap, checked_action
 from dexterity.sim.state import Snapshot, read_state, write_state
 
 HUMANOID_ID = "Humanoid-v5"
@@ -43,12 +44,8 @@ class HumanoidTask:
         self.healthy_z = env._healthy_z_range
         self.model = _with_accelerometer(env.fullpath)
         self.body_mass = self.model.body_mass.copy()
-        lo, hi = self.model.actuator_ctrlrange.T
-        self.ctrl_centre, self.ctrl_half_range, self.ctrl_low, self.ctrl_high = (hi + lo) / 2, (hi - lo) / 2, lo, hi
-
-    def controls(self, action: np.ndarray) -> np.ndarray:
-        """Planner actions in [-1, 1] to Humanoid-v5 actions (its control range, +-0.4)."""
-        return np.clip(self.ctrl_centre + action * self.ctrl_half_range, self.ctrl_low, self.ctrl_high)
+        # planner actions in [-1, 1] to Humanoid-v5 actions (its control range, +-0.4)
+        self.controls = ControlMap(self.model)
 
     def mass_centre_xy(self, xipos: np.ndarray) -> np.ndarray:
         return (np.einsum("b,...bj->...j", self.body_mass, xipos) / self.body_mass.sum())[..., :2]
@@ -109,9 +106,7 @@ class HumanoidPlanningEnv(gym.Env):
         return observation, {**info, "is_success": 0.0}
 
     def step(self, action: np.ndarray):
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != self.action_space.shape or not np.isfinite(action).all():
-            raise ValueError(f"action must be finite with shape {self.action_space.shape}, got {action.shape}")
+        action = checked_action(action, self.action_space.shape)
         observation, reward, terminated, truncated, info = self._gym.step(self.task.controls(action))
         self._steps += 1
         return observation, reward, terminated, truncated, {**info, "is_success": 0.0}

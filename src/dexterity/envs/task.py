@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from dexterity.envs.actions import ControlMap
 from dexterity.envs.families import FAMILIES, Family
 from dexterity.envs.rewards import REWARD_TYPES, PoseReward, pen_spin_reward
 from dexterity.envs.scenes import OBJECTS, build_model, hand_suffix, object_suffix
@@ -106,8 +107,7 @@ class Task:
         self.goal_size = 7 * self.n_objects if family.has_goal else 0
         self._observation_index = self._build_observation_index()
         self.observation_size = len(self._observation_index)
-        lo, hi = model.actuator_ctrlrange.T.copy()
-        self.ctrl_centre, self.ctrl_half_range, self.ctrl_low, self.ctrl_high = (hi + lo) / 2, (hi - lo) / 2, lo, hi
+        self.controls = ControlMap(model)
         if family.has_goal:
             self.pose_reward = PoseReward(
                 self.spec.reward_type, family.pos_weight, family.reward_scale, floor_z=family.floor_z_dropped
@@ -139,10 +139,6 @@ class Task:
     @property
     def action_size(self) -> int:
         return self.model.nu
-
-    def controls(self, action: np.ndarray) -> np.ndarray:
-        """Absolute control: ``clip(centre + action * half_range, low, high)``."""
-        return np.clip(self.ctrl_centre + action * self.ctrl_half_range, self.ctrl_low, self.ctrl_high)
 
     def observation(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         return np.concatenate([qpos, qvel], axis=-1)[..., self._observation_index]

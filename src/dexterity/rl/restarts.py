@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from dexterity.data.convert import convert_scdm
-from dexterity.data.demonstration import Demonstration, load_demonstration
+from dexterity.data.demonstration import Demonstration, expand_paths, load_demonstration
 from dexterity.envs.registry import task_spec
 from dexterity.envs.task import Task
 from dexterity.sim.state import frozen_copy
@@ -45,21 +45,6 @@ class RestartPoint:
     def __post_init__(self) -> None:
         for name in ("state", "previous_action"):
             object.__setattr__(self, name, frozen_copy(getattr(self, name)))
-
-
-def expand_paths(paths: Sequence[str | os.PathLike]) -> list[Path]:
-    """Files as given; a folder stands for the ``.npz`` files inside it, recursively, sorted."""
-    files: list[Path] = []
-    for item in map(Path, paths):
-        if item.is_dir():
-            files.extend(sorted(item.rglob("*.npz")))
-        elif item.is_file():
-            files.append(item)
-        else:
-            raise ValueError(f"demonstration path {item} does not exist")
-    if not files:
-        raise ValueError(f"no demonstration files (*.npz) in {', '.join(map(str, paths))}")
-    return files
 
 
 def load_restart_points(paths: Sequence[str | os.PathLike], env_id: str) -> list[RestartPoint]:
