@@ -15,6 +15,7 @@ Files are written atomically and contain only tensors and plain Python values: t
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,27 +34,24 @@ FORMAT_VERSION = 1
 _BUFFER_ARRAYS = ("actions", "rewards", "dones", "timeouts")
 
 
-def _to_torch(tree: Any) -> Any:
-    """NumPy arrays and scalars as tensors and Python numbers, recursively."""
-    if isinstance(tree, np.ndarray):
-        return torch.from_numpy(np.ascontiguousarray(tree))
-    if isinstance(tree, np.generic):
-        return tree.item()
+def _map_leaves(tree: Any, leaf: Callable[[Any], Any]) -> Any:
+    """``leaf`` applied to everything inside nested dicts, lists and tuples."""
     if isinstance(tree, dict):
-        return {key: _to_torch(value) for key, value in tree.items()}
+        return {key: _map_leaves(value, leaf) for key, value in tree.items()}
     if isinstance(tree, (list, tuple)):
-        return type(tree)(_to_torch(value) for value in tree)
-    return tree
+        return type(tree)(_map_leaves(value, leaf) for value in tree)
+    return leaf(tree)
 
 
-def _to_numpy(tree: Any) -> Any:
-    if isinstance(tree, torch.Tensor):
-        return tree.numpy()
-    if isinstance(tree, dict):
-        return {key: _to_numpy(value) for key, value in tree.items()}
-    if isinstance(tree, (list, tuple)):
-        return type(tree)(_to_numpy(value) for value in tree)
-    return tree
+def _torch_leaf(value: Any) -> Any:
+    """NumPy arrays as tensors, NumPy scalars as Python numbers (what ``weights_only`` loads)."""
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(value))
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def _numpy_leaf(value: Any) -> Any:
+    return value.numpy() if isinstance(value, torch.Tensor) else value
 
 
 def _replay_state(buffer: DictReplayBuffer) -> dict[str, Any]:
@@ -105,7 +103,7 @@ def save_checkpoint(path: str | os.PathLike, model: TD3, meta: dict[str, Any]) -
         "policy": model.policy.state_dict(),
         "actor_optimizer": model.actor.optimizer.state_dict(),
         "critic_optimizer": model.critic.optimizer.state_dict(),
-        "run": _to_torch(_run_state(model)),
+        "run": _map_leaves(_run_state(model), _torch_leaf),
     }
     return atomic_write(path, lambda handle: torch.save(payload, handle))
 
@@ -138,7 +136,7 @@ def restore_checkpoint(model: TD3, payload: dict[str, Any]) -> None:
     model.policy.load_state_dict(payload["policy"])
     model.actor.optimizer.load_state_dict(payload["actor_optimizer"])
     model.critic.optimizer.load_state_dict(payload["critic_optimizer"])
-    run = _to_numpy(payload["run"])
+    run = _map_leaves(payload["run"], _numpy_leaf)
     algorithm = run["algorithm"]
     model.num_timesteps = int(algorithm["num_timesteps"])
     model._n_updates = int(algorithm["n_updates"])
