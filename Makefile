@@ -12,7 +12,7 @@ $(VENV)/.installed: pyproject.toml scripts/install-system-deps.sh
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "$(TORCH_PIN)"
-	$(PY) -m pip install -q -e ".[dev,video,plot,datasets,rl]" "$(TORCH_PIN)"
+	$(PY) -m pip install -q -e ".[dev,video,plot,datasets,rl,cluster]" "$(TORCH_PIN)"
 	PYTHON=$(PY) bash scripts/install-system-deps.sh
 	touch $@
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 TINY = ["--set", "horizon=2", "--set", "iterations=2", "--set", "population=20", "--set", "elite_frac=0.1"]
+TINY_RUN = "EggHandOver-v0_quick+elite_frac=0.1+horizon=2+iterations=2+population=20"  # overrides name the files
 
 
 def dexterity(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -31,7 +32,7 @@ def planned(tmp_path_factory):
 def test_plan_writes_one_demonstration_per_episode_and_a_summary(planned):
     out, stdout = planned
     files = sorted(out.glob("*.npz"))
-    assert [f.name for f in files] == ["EggHandOver-v0_quick_seed0.npz", "EggHandOver-v0_quick_seed1.npz"]
+    assert [f.name for f in files] == [f"{TINY_RUN}_seed0.npz", f"{TINY_RUN}_seed1.npz"]
     assert "EggHandOver-v0" in stdout and "/2" in stdout and "sim steps" in stdout
 
 
@@ -42,6 +43,23 @@ def test_plan_again_resumes_finished_episodes_without_replanning(planned):
         "plan", "EggHandOver-v0", *TINY, "--episodes", "2", "--episode-steps", "3", "--out", str(out), "--no-progress"
     )
     assert {f: f.stat().st_mtime_ns for f in out.glob("*.npz")} == before
+
+
+def test_plan_on_ray_makes_the_same_demonstrations(planned, tmp_path):
+    pytest.importorskip("ray")
+    from dexterity.data.demonstration import load_demonstration
+
+    out, _ = planned
+    result = dexterity(
+        "plan", "EggHandOver-v0", *TINY, "--episodes", "2", "--episode-steps", "3", "--out", str(tmp_path),
+        "--ray", "--threads", "1", "--no-progress",
+    )  # fmt: skip
+    assert result.stdout.count("seed ") == 2
+    for seed in (0, 1):
+        a = load_demonstration(out / f"{TINY_RUN}_seed{seed}.npz")
+        b = load_demonstration(tmp_path / f"{TINY_RUN}_seed{seed}.npz")
+        np.testing.assert_array_equal(np.array(a.states), np.array(b.states))
+        assert a.rewards == b.rewards
 
 
 def test_replay_reproduces(planned):
@@ -58,8 +76,8 @@ def test_render_writes_a_moving_video(planned, tmp_path, suffix):
     video = tmp_path / f"demo{suffix}"
     dexterity(
         "render",
-        str(out / "EggHandOver-v0_quick_seed0.npz"),
-        str(out / "EggHandOver-v0_quick_seed1.npz"),
+        str(out / f"{TINY_RUN}_seed0.npz"),
+        str(out / f"{TINY_RUN}_seed1.npz"),
         "-o",
         str(video),
         "--width",
@@ -76,7 +94,7 @@ def test_evaluate_prints_a_table_and_writes_a_plot(planned, tmp_path):
     out, _ = planned
     plot = tmp_path / "summary.png"
     result = dexterity("evaluate", str(out), "--plot", str(plot))
-    assert "TOPDM (quick)" in result.stdout and "EggHandOver-v0" in result.stdout
+    assert "TOPDM (quick+elite_frac=0.1+" in result.stdout and "EggHandOver-v0" in result.stdout
     image = iio.imread(plot)
     assert image.ndim == 3 and image.shape[0] > 100
 
@@ -208,7 +226,8 @@ def test_killed_plan_resumes_to_the_uninterrupted_demonstration(tmp_path, sig):
     dexterity("plan", "BlockHandOver-v0", *budget, "--out", str(straight))
     command = [sys.executable, "-m", "dexterity.cli", "plan", "BlockHandOver-v0", *budget, "--out", str(interrupted)]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    checkpoint = interrupted / "BlockHandOver-v0_quick_seed0.npz"
+    run = "BlockHandOver-v0_quick+elite_frac=0.05+horizon=2+iterations=2+population=60"
+    checkpoint = interrupted / f"{run}_seed0.npz"
     deadline = time.monotonic() + 120
     steps = 0
     while time.monotonic() < deadline and process.poll() is None:
@@ -224,7 +243,7 @@ def test_killed_plan_resumes_to_the_uninterrupted_demonstration(tmp_path, sig):
     left = load_demonstration(checkpoint).steps  # valid after the interruption
     assert 1 <= left <= 8
     dexterity("plan", "BlockHandOver-v0", *budget, "--out", str(interrupted))
-    a = load_demonstration(straight / "BlockHandOver-v0_quick_seed0.npz")
+    a = load_demonstration(straight / f"{run}_seed0.npz")
     b = load_demonstration(checkpoint)
     np.testing.assert_array_equal(np.array(a.actions), np.array(b.actions))
     np.testing.assert_array_equal(np.array(a.states), np.array(b.states))

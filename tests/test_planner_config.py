@@ -79,3 +79,11 @@ def test_linear_schedule_of_the_public_code():
     assert sum(schedule) == pytest.approx(20 * 50, rel=0.05)
     constant = PAPER.with_overrides(schedule="constant")
     assert {constant.iterations_at(t, 50) for t in range(50)} == {20}
+
+
+def test_overridden_presets_are_named_after_their_overrides():
+    assert preset("quick", population=100, horizon=5).name == "quick+horizon=5+population=100"
+    assert preset("quick", horizon=5, name="mine").name == "mine"
+    assert preset("quick").name == "quick" and preset("quick", horizon=5) == PAPER.with_overrides(
+        horizon=5, iterations=8, population=200
+    )

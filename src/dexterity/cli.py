@@ -53,16 +53,48 @@ def cmd_envs(args: argparse.Namespace) -> None:
         env.close()
 
 
-def _plan_runs(env_id: str, config, seeds: Sequence[int], out: Path, episode_steps, threads, progress) -> list:
+def _plan_runs(
+    env_id: str, config, seeds: Sequence[int], out: Path, episode_steps, threads, progress, ray=None
+) -> list:
+    """Plan one episode per seed into ``out``, one after another or as Ray tasks (``ray`` address)."""
     from dexterity.evaluation import format_table, summarise
     from dexterity.planning.runner import plan_episode
 
-    demos = []
-    for seed in seeds:
-        path = out / f"{env_id}_{config.name}_seed{seed}.npz"
-        demo = plan_episode(env_id, config, seed, episode_steps, checkpoint=path, nthread=threads, progress=progress)
-        print(f"seed {seed}: {'solved' if demo.solved else 'not solved'}, return {sum(demo.rewards):.2f} -> {path}")
-        demos.append(demo)
+    def path(seed: int) -> Path:
+        return out / f"{env_id}_{config.name}_seed{seed}.npz"
+
+    def describe(demo) -> str:
+        verdict = "solved" if demo.solved else "not solved"
+        return f"seed {demo.seed}: {verdict}, return {sum(demo.rewards):.2f} -> {path(demo.seed)}"
+
+    jobs = [
+        {
+            "env_id": env_id,
+            "config": config,
+            "seed": seed,
+            "episode_steps": episode_steps,
+            "checkpoint": path(seed),
+            "nthread": threads,
+        }
+        for seed in seeds
+    ]
+    if ray is None:
+        demos = []
+        for job in jobs:
+            demos.append(plan_episode(**job, progress=progress))
+            print(describe(demos[-1]))
+    else:
+        from dexterity.cluster import map_runs
+
+        demos = map_runs(
+            plan_episode,
+            [{**job, "progress": False} for job in jobs],
+            max(threads, 1),
+            ray,
+            describe,
+            desc=f"{env_id} episodes",
+            progress=progress,
+        )
     print()
     print(format_table(summarise(demos)))
     return demos
@@ -83,6 +115,7 @@ def cmd_plan(args: argparse.Namespace) -> None:
         args.episode_steps,
         args.threads,
         not args.no_progress,
+        args.ray,
     )
 
 
@@ -213,7 +246,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=1, help="episodes, seeds seed..seed+episodes-1")
     p.add_argument("--episode-steps", type=int, default=None, help="default: the paper's (50 two-hand, 75, 250)")
     p.add_argument("--out", default="runs/plan", help="folder of demonstrations and checkpoints")
-    p.add_argument("--threads", type=int, default=0, help="simulation threads (0 = all cores)")
+    p.add_argument("--threads", type=int, default=0, help="simulation threads per episode (0 = all cores)")
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        metavar="ADDRESS",
+        help="run the episodes as Ray tasks of --threads CPUs each (at least 1): on this machine, or on the"
+        " cluster at ADDRESS ('auto', ray://host:port); --out must be storage every node sees",
+    )
     p.add_argument("--no-progress", action="store_true")
 
     p = add("replay", cmd_replay, "re-simulate demonstrations open loop and report divergence")

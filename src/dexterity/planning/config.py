@@ -142,9 +142,14 @@ PRESETS: dict[str, PlannerConfig] = {
 }
 
 
-def preset(name: str, **overrides: object) -> PlannerConfig:
+def preset(name: str, /, **overrides: object) -> PlannerConfig:
+    """A named preset; with overrides, named after them too (``quick+horizon=5``) unless they name
+    it, so runs with other settings never share a file name with the preset's own runs."""
     try:
         base = PRESETS[name]
     except KeyError:
         raise ValueError(f"unknown planner preset {name!r}; known: {', '.join(PRESETS)}") from None
-    return base.with_overrides(**overrides) if overrides else base
+    if not overrides:
+        return base
+    label = "+".join(f"{key}={value}" for key, value in sorted(overrides.items()))
+    return base.with_overrides(**{"name": f"{name}+{label}", **overrides})
