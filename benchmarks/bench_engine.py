@@ -3,7 +3,9 @@
 (a) engine environment steps per second with all cores, as a ratio to single-thread raw
     ``mj_step`` (20 substeps per environment step) times the number of cores; target >= 0.85.
 (b) one planning iteration (N rows x tau steps from one snapshot) on the engine versus
-    Gymnasium's ``AsyncVectorEnv`` of our environments with ``set_state``; target >= 3x.
+    Gymnasium's ``AsyncVectorEnv`` of our environments with ``set_state``; target >= 3x. Also the
+    most any engine could reach on this machine: cores x single-thread raw physics over the
+    AsyncVectorEnv's speed, since no engine runs the same physics faster than every core does.
 (c) planner overhead (sampling, coupling, sorting: the time outside the engine) as a fraction
     of a planning step; target < 5%.
 Each ratio is the median over repeats of the two sides measured back to back, so that load
@@ -42,12 +44,10 @@ def timed(work) -> float:
     return time.perf_counter() - begin
 
 
-def engine_vs_raw(env_id: str, rows: int, horizon: int, repeats: int) -> dict:
-    env, snapshot = start(env_id)
-    actions = np.random.default_rng(0).uniform(-1, 1, (rows, horizon, env.model.nu))
-    raw_rows = rows  # the same rows: per-row cost depends on the contacts each action makes
+def raw_steps(env, snapshot, actions):
+    """Single-thread ``mj_step`` of every row from the snapshot, no Python beyond the loops."""
     data = mujoco.MjData(env.model)
-    controls = env.task.controls(actions[:raw_rows])
+    controls = env.task.controls(actions)
 
     def raw() -> None:
         for row in controls:
@@ -56,12 +56,19 @@ def engine_vs_raw(env_id: str, rows: int, horizon: int, repeats: int) -> dict:
                 data.ctrl[:] = ctrl
                 mujoco.mj_step(env.model, data, nstep=N_SUBSTEPS)
 
+    return raw
+
+
+def engine_vs_raw(env_id: str, rows: int, horizon: int, repeats: int) -> dict:
+    env, snapshot = start(env_id)
+    actions = np.random.default_rng(0).uniform(-1, 1, (rows, horizon, env.model.nu))
+    raw = raw_steps(env, snapshot, actions)  # the same rows: per-row cost depends on the contacts made
     ratios, engine_sps, raw_sps = [], [], []
     with RolloutEngine(env.task, chunk=rows, nthread=0) as engine:
         engine.rollout(snapshot, actions[:, :1])  # warm the pool
         for _ in range(repeats):
             e = rows * horizon / timed(lambda: engine.rollout(snapshot, actions))
-            r = raw_rows * horizon / timed(raw)
+            r = rows * horizon / timed(raw)
             engine_sps.append(e)
             raw_sps.append(r)
             ratios.append(e / (r * CORES))
@@ -90,11 +97,14 @@ def engine_vs_async(env_id: str, rows: int, horizon: int, repeats: int) -> dict:
                     block = np.concatenate([block, np.zeros((CORES - len(block), env.model.nu))])
                 vector.step(block)
 
-    ratios = []
+    raw = raw_steps(env, snapshot, actions)
+    ratios, bounds = [], []
     with RolloutEngine(env.task, chunk=rows, nthread=0) as engine:
         for _ in range(repeats):
             engine_s = timed(lambda: engine.rollout(snapshot, actions))
-            ratios.append(timed(async_iteration) / engine_s)
+            async_s = timed(async_iteration)
+            ratios.append(async_s / engine_s)
+            bounds.append(async_s / timed(raw) * CORES)
     vector.close()
     return {
         "env_id": env_id,
@@ -102,6 +112,7 @@ def engine_vs_async(env_id: str, rows: int, horizon: int, repeats: int) -> dict:
         "horizon": horizon,
         "workers": CORES,
         "speedup_over_async": float(np.median(ratios)),
+        "attainable_speedup_on_this_machine": float(np.median(bounds)),
     }
 
 
@@ -131,7 +142,10 @@ def main() -> None:
             flush=True,
         )
     async_result = engine_vs_async("EggHandOver-v0", rows // 2, horizon, repeats)
-    print(f"(b) engine {async_result['speedup_over_async']:.1f}x faster than AsyncVectorEnv ({CORES} workers)")
+    print(
+        f"(b) engine {async_result['speedup_over_async']:.1f}x faster than AsyncVectorEnv ({CORES} workers);"
+        f" {async_result['attainable_speedup_on_this_machine']:.1f}x is the most {CORES} cores allow"
+    )
     overhead = planner_overhead("EggHandOver-v0", repeats)
     print(f"(c) planner overhead {overhead['overhead_fraction']:.1%} of a planning step (preset quick)")
     path = write_results(

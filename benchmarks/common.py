@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -26,8 +27,11 @@ FAMILIES = {
 
 
 def machine() -> dict:
+    """Also the load average when the results were written: other work on a shared machine lowers
+    every ratio that compares all cores with one."""
     return {
         **provenance.machine(),
+        "load_average_1_5_15_min": [round(x, 2) for x in os.getloadavg()],
         "versions": provenance.library_versions(),
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
     }

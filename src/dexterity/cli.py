@@ -86,10 +86,11 @@ def _plan_runs(
     else:
         from dexterity.cluster import map_runs
 
+        cpus = max(threads, 1)  # a task owns its CPUs: "all cores" would oversubscribe the node
         demos = map_runs(
             plan_episode,
-            [{**job, "progress": False} for job in jobs],
-            max(threads, 1),
+            [{**job, "nthread": cpus, "progress": False} for job in jobs],
+            cpus,
             ray,
             describe,
             desc=f"{env_id} episodes",
@@ -246,7 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=1, help="episodes, seeds seed..seed+episodes-1")
     p.add_argument("--episode-steps", type=int, default=None, help="default: the paper's (50 two-hand, 75, 250)")
     p.add_argument("--out", default="runs/plan", help="folder of demonstrations and checkpoints")
-    p.add_argument("--threads", type=int, default=0, help="simulation threads per episode (0 = all cores)")
+    p.add_argument(
+        "--threads", type=int, default=0, help="simulation threads per episode (0: all cores; 1 or more with --ray)"
+    )
     p.add_argument(
         "--ray",
         nargs="?",
