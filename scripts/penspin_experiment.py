@@ -1,5 +1,8 @@
 """PenSpin: plain TD3 vs TD3 + demonstration restarts, with (beta 0.7) and without (beta 1.0) coupling.
 
+With ``--planner-demos``, a fourth method restarts from this project's own TOPDM demonstrations
+instead of the authors' (beta 0.7).
+
 The experiment of the paper's Figure 4 (TD3 vs TD3 + demo restarts) and Appendix B (beta 0.7 vs
 1.0), scaled to a total budget of environment steps shared equally by every run (3 methods x
 ``--seeds`` seeds). The paper trains 10 seeds for 10M steps each; a budget that fits an hour of
@@ -40,12 +43,18 @@ ENV_ID = "PenSpin-v0"
 EPISODE_STEPS = 250
 PAPER_SEEDS = 10
 DEFAULT_DEMOS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "scdm" / "penspin_demos"
-# label in the plot -> (run folder, preset)
+# label in the plot -> (run folder, preset, demonstrations: the authors' or our planner's)
 METHODS = {
-    "TD3": ("td3", "td3-only"),
-    "TD3 + demo restarts, beta 0.7": ("td3-demos-beta0.7", "paper"),
-    "TD3 + demo restarts, beta 1.0": ("td3-demos-beta1.0", "paper-no-coupling"),
+    "TD3": ("td3", "td3-only", "authors"),
+    "TD3 + demo restarts, beta 0.7": ("td3-demos-beta0.7", "paper", "authors"),
+    "TD3 + demo restarts, beta 1.0": ("td3-demos-beta1.0", "paper-no-coupling", "authors"),
 }
+PLANNER_DEMOS_METHOD = {"TD3 + our TOPDM demo restarts, beta 0.7": ("td3-planner-demos-beta0.7", "paper", "planner")}
+
+
+def methods(args: argparse.Namespace) -> dict[str, tuple[str, str, str]]:
+    return {**METHODS, **(PLANNER_DEMOS_METHOD if args.planner_demos else {})}
+
 
 log = logging.getLogger("penspin_experiment")
 
@@ -102,9 +111,9 @@ def _run_record(seed: int, rows: list[EvalRecord], summary: dict[str, Any]) -> d
 def summarise(args: argparse.Namespace, steps: int, wall_seconds: float) -> None:
     """Combined curves, the Figure 5 plot and the summary, from every run folder written so far."""
     groups: dict[str, list[list[EvalRecord]]] = {}
-    methods: dict[str, Any] = {}
+    results: dict[str, Any] = {}
     total = Throughput()
-    for label, (folder, preset_name) in METHODS.items():
+    for label, (folder, preset_name, source) in methods(args).items():
         groups[label], records = [], []
         for seed in range(args.seeds):
             run_dir = args.results / folder / f"seed{seed}"
@@ -115,8 +124,9 @@ def summarise(args: argparse.Namespace, steps: int, wall_seconds: float) -> None
             groups[label].append(runs[0])
             records.append(_run_record(seed, runs[0], summary))
             total = total + Throughput.from_dict(summary["throughput"])
-        methods[label] = {
+        results[label] = {
             "preset": preset_name,
+            "demonstrations": str(args.planner_demos if source == "planner" else args.demos),
             "config": preset(preset_name, **args.overrides).to_dict(),
             "runs": records,
         }
@@ -137,7 +147,7 @@ def summarise(args: argparse.Namespace, steps: int, wall_seconds: float) -> None
             "wall_seconds": wall_seconds,
             "machine": machine(),
             "versions": library_versions(),
-            "methods": methods,
+            "methods": results,
             "throughput_all_runs": {**total.to_dict(), **total.rates()},
             "projected_hours_for_10M_steps_per_run": None if projected is None else projected / 3600,
             "projected_days_for_the_papers_experiment": None
@@ -159,6 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--total-steps", type=int, required=True, help="env steps of all runs together, split equally")
     parser.add_argument("--seeds", type=int, default=2, help="seeds per method (default 2)")
     parser.add_argument("--demos", type=Path, default=DEFAULT_DEMOS, help="demonstration file or folder")
+    parser.add_argument("--planner-demos", type=Path, help="our planner's PenSpin demonstrations: adds a method")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="config")
     parser.add_argument("--workers", type=int, default=1, help="runs in parallel, one process each (default 1)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per run (default 1)")
@@ -166,11 +177,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     try:
         args.overrides = parse_overrides(args.overrides)
-        for _, preset_name in METHODS.values():
+        for _, preset_name, _ in methods(args).values():
             preset(preset_name, **args.overrides)
         if min(args.seeds, args.workers, args.threads) < 1:
             raise ValueError("--seeds, --workers and --threads must be at least 1")
-        runs = len(METHODS) * args.seeds
+        runs = len(methods(args)) * args.seeds
         steps = args.total_steps // runs
         if steps < 1:
             raise ValueError(f"--total-steps {args.total_steps} leaves no step for each of {runs} runs")
@@ -178,9 +189,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     jobs = [
-        Job(preset_name, args.overrides, seed, args.results / folder / f"seed{seed}", args.demos, steps, args.threads)
+        Job(
+            preset_name,
+            args.overrides,
+            seed,
+            args.results / folder / f"seed{seed}",
+            args.planner_demos if source == "planner" else args.demos,
+            steps,
+            args.threads,
+        )
         for seed in range(args.seeds)
-        for folder, preset_name in METHODS.values()
+        for folder, preset_name, source in methods(args).values()
     ]
     log.info("%d runs of %d steps each into %s", len(jobs), steps, args.results)
     started = time.perf_counter()

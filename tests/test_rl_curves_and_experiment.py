@@ -83,3 +83,19 @@ def test_experiment_script_with_a_tiny_budget(tmp_path, monkeypatch):
     assert set(curves) == set(script.METHODS) and all(len(runs) == 2 for runs in curves.values())
     assert (tmp_path / "penspin.png").is_file() and (tmp_path / "td3" / "seed1" / "policy.pt").is_file()
     assert script.main(["--results", str(tmp_path), "--total-steps", "2"]) == 2
+
+    # our own planner's demonstrations add a fourth method; the three finished ones are not rerun
+    from dexterity.planning.config import preset as planner_preset
+    from dexterity.planning.runner import plan_episode
+
+    planned = tmp_path / "planned"
+    planned.mkdir()
+    tiny_planner = planner_preset("paper", horizon=2, iterations=1, population=20, elite_frac=0.1)
+    plan_episode("PenSpin-v0", tiny_planner, seed=0, episode_steps=3, progress=False).save(planned / "spin.npz")
+    finished = (tmp_path / "td3" / "seed1" / "policy.pt").stat().st_mtime_ns
+    argv[argv.index("360")] = "480"
+    assert script.main([*argv, "--planner-demos", str(planned)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    ours = summary["methods"]["TD3 + our TOPDM demo restarts, beta 0.7"]
+    assert ours["demonstrations"] == str(planned) and len(ours["runs"]) == 2
+    assert (tmp_path / "td3" / "seed1" / "policy.pt").stat().st_mtime_ns == finished
