@@ -59,14 +59,18 @@ def summarise(demos: list[Demonstration]) -> list[Summary]:
 
 
 def format_table(rows: list[Summary]) -> str:
-    header = f"{'environment':34s} {'method':24s} {'solved':>9s} {'return':>15s} {'sim steps':>11s} {'time/ep':>9s}"
+    """Columns as wide as their longest entry (a run named after its overrides is long)."""
+    env_w = max([len("environment"), *(len(r.env_id) for r in rows)])
+    method_w = max([len("method"), *(len(r.method) for r in rows)])
+    header = f"{'environment':{env_w}s} {'method':{method_w}s} {'solved':>9s} {'return':>15s}"
+    header += f" {'sim steps':>11s} {'time/ep':>9s}"
     lines = [header, "-" * len(header)]
     for r in rows:
         # imported trajectories do not record their cost: shown as "-"
         steps = f"{r.mean_sim_steps:11.3g}" if r.mean_sim_steps > 0 else f"{'-':>11s}"
         seconds = f"{r.mean_seconds:8.1f}s" if np.isfinite(r.mean_seconds) else f"{'-':>9s}"
         lines.append(
-            f"{r.env_id:34s} {r.method:24s} {r.solved:>4d}/{r.episodes:<4d} "
+            f"{r.env_id:{env_w}s} {r.method:{method_w}s} {r.solved:>4d}/{r.episodes:<4d} "
             f"{r.mean_return:8.2f} ± {r.std_return:5.2f} {steps} {seconds}"
         )
     return "\n".join(lines)
