@@ -13,7 +13,7 @@ pytest.importorskip("stable_baselines3")
 import dexterity  # noqa: E402, F401
 from dexterity.data.demonstration import Demonstration  # noqa: E402
 from dexterity.rl.restarts import load_restart_points, points_digest  # noqa: E402
-from dexterity.sim.state import Snapshot, read_state, state_size  # noqa: E402
+from dexterity.sim.state import Snapshot, read_state, state_size, state_slices  # noqa: E402
 
 SCDM = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "scdm"
 PENSPIN_DEMOS = SCDM / "penspin_demos"
@@ -102,3 +102,22 @@ def test_unusable_paths(tmp_path):
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(ValueError, match="neither a dexterity demonstration nor an SCDM trajectory"):
         load_restart_points([tmp_path / "other.npz"], "PenSpin-v0")
+
+
+def _with_object_low(demo: Demonstration, steps: tuple[int, ...]) -> Demonstration:
+    """The same demonstration with its object moved to 2 cm above the floor after the given actions."""
+    env = gym.make(demo.env_id).unwrapped
+    z = state_slices(env.model)["qpos"].start + env.task.object_qpos[0][2]
+    for k in steps:
+        demo.states[k] = demo.states[k].copy()
+        demo.states[k][z] = 0.02
+    return demo
+
+
+def test_states_after_the_pen_was_dropped_are_not_restart_points(tmp_path):
+    """The single-hand reset is retried until the pen rests on the palm; restarts keep the same rule."""
+    dropped = _with_object_low(_project_demo("PenSpin-v0", steps=4), (1, 3))
+    points = load_restart_points([dropped.save(tmp_path / "dropped.npz")], "PenSpin-v0")
+    assert [p.origin for p in points] == [f"dropped.npz[{t}]" for t in (0, 1, 3)]  # states 2 and 4 left out
+    low_egg = _with_object_low(_project_demo("EggHandOver-v0", steps=2), (0,))  # two-hand resets check nothing
+    assert len(load_restart_points([low_egg.save(tmp_path / "egg.npz")], "EggHandOver-v0")) == 3

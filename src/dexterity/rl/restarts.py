@@ -12,6 +12,11 @@ Two sources are read:
 
 A file made for another environment is refused by name (the converter infers an SCDM file's
 environment from its folder or its original path).
+
+Restart points obey the reset's own validity rule: in the single-hand tasks a reset is retried
+until the object rests on the palm, so a demonstration's states after it dropped the object
+(an imperfect planner run loses the pen and then records it lying still) are left out; they
+would start segments that nothing can be learnt from.
 """
 
 from __future__ import annotations
@@ -28,8 +33,9 @@ import numpy as np
 from dexterity.data.convert import convert_scdm
 from dexterity.data.demonstration import Demonstration, expand_paths, load_demonstration
 from dexterity.envs.registry import task_spec
+from dexterity.envs.resets import ON_PALM_HEIGHT
 from dexterity.envs.task import Task
-from dexterity.sim.state import frozen_copy
+from dexterity.sim.state import frozen_copy, state_slices
 
 SCDM_KEYS = ("time", "qpos", "qvel", "actions")
 
@@ -85,14 +91,25 @@ def _project_points(path: Path, env_id: str, task: Task) -> list[RestartPoint]:
     demo = load_demonstration(path, model=task.model)
     if demo.env_id != env_id:
         raise ValueError(f"{path}: a demonstration for {demo.env_id}, not for {env_id}")
-    return _points(path, demo)
+    return _points(path, demo, task)
 
 
-def _points(path: Path, demo: Demonstration) -> list[RestartPoint]:
+def _points(path: Path, demo: Demonstration, task: Task) -> list[RestartPoint]:
     zero = np.zeros(len(demo.actions[0]) if demo.actions else int(demo.layout[2]))
     states = [demo.initial_state, *demo.states]
     previous = [zero, *demo.actions]
-    return [RestartPoint(s, a, f"{path.name}[{t}]") for t, (s, a) in enumerate(zip(states, previous))]
+    return [
+        RestartPoint(s, a, f"{path.name}[{t}]")
+        for t, (s, a) in enumerate(zip(states, previous))
+        if _reset_could_start_here(task, s)
+    ]
+
+
+def _reset_could_start_here(task: Task, state: np.ndarray) -> bool:
+    if task.spec.definition.reset != "single_hand":
+        return True  # the other resets accept any state they produce
+    qpos = state[state_slices(task.model)["qpos"]]
+    return bool(qpos[task.object_qpos[0][2]] > ON_PALM_HEIGHT)
 
 
 def _scdm_points(path: Path, env_id: str, task: Task) -> list[RestartPoint]:
@@ -100,4 +117,4 @@ def _scdm_points(path: Path, env_id: str, task: Task) -> list[RestartPoint]:
     demo = convert_scdm(path)
     if demo.env_id != env_id:
         raise ValueError(f"{path}: an SCDM trajectory of {demo.env_id}, not of {env_id}")
-    return _points(path, demo)
+    return _points(path, demo, task)

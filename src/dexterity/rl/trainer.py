@@ -93,10 +93,12 @@ def train(
         raise ValueError(f"total_steps must be at least 1, got {total}")
     points = load_restart_points(demos, env_id) if demos else []
     if config.uses_demonstrations and not points:
-        raise ValueError(
-            f"config {config.name!r} restarts from demonstrations (p_demo {config.p_demo}) but none were given;"
-            " pass demos, or use the td3-only preset"
+        why = (
+            "none of the given demonstrations' states has the object on the palm, as a reset needs"
+            if demos
+            else "none were given; pass demos, or use the td3-only preset"
         )
+        raise ValueError(f"config {config.name!r} restarts from demonstrations (p_demo {config.p_demo}) but {why}")
     out = Path(out_dir)
     if (out / CHECKPOINT).exists() and not resume:
         raise ValueError(f"{out} already holds a run; pass resume=True to continue it, or another out_dir")
