@@ -13,6 +13,7 @@ from pathlib import Path
 from dexterity import provenance
 
 RESULTS = Path(__file__).resolve().parent / "results"
+LOAD_BEFORE = os.getloadavg()  # when the benchmark started: other work then lowers every all-core ratio
 
 # one representative id per scene family
 FAMILIES = {
@@ -27,11 +28,11 @@ FAMILIES = {
 
 
 def machine() -> dict:
-    """Also the load average when the results were written: other work on a shared machine lowers
-    every ratio that compares all cores with one."""
+    """Also the load averages (1, 5, 15 min) before the benchmark started: on a shared machine other
+    work lowers every ratio that compares all cores with one."""
     return {
         **provenance.machine(),
-        "load_average_1_5_15_min": [round(x, 2) for x in os.getloadavg()],
+        "load_average_before": [round(x, 2) for x in LOAD_BEFORE],
         "versions": provenance.library_versions(),
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
     }
