@@ -77,29 +77,36 @@ def format_table(rows: list[Summary]) -> str:
 
 
 def plot_summary(rows: list[Summary], path: str | os.PathLike) -> Path:
-    """Grouped bars of success rate per environment and method, as the paper's Figure 3."""
+    """Grouped bars per environment and method, as the paper's Figures 3 and 4: success rate at the
+    last step (with the counts) beside the sum of rewards (mean, and the spread over episodes)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     envs = sorted({r.env_id for r in rows})
-    methods = sorted({r.method for r in rows})
+    methods = list(dict.fromkeys(r.method for r in rows))  # in the order given
     width = 0.8 / len(methods)
-    fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(envs) + 1), 3.6))
+    fig, (success_ax, return_ax) = plt.subplots(1, 2, figsize=(2 * max(3.2, 1.4 * len(envs) + 0.8), 3.6))
     for k, method in enumerate(methods):
-        rates = [next((r.success_rate for r in rows if r.env_id == e and r.method == method), np.nan) for e in envs]
-        counts = [
-            next((f"{r.solved}/{r.episodes}" for r in rows if r.env_id == e and r.method == method), "") for e in envs
-        ]
+        row = {r.env_id: r for r in rows if r.method == method}
         x = np.arange(len(envs)) + (k - (len(methods) - 1) / 2) * width
-        bars = ax.bar(x, rates, width, label=method)
-        ax.bar_label(bars, labels=counts, fontsize=7, padding=2)
-    ax.set_xticks(np.arange(len(envs)), [e.removesuffix("-v0") for e in envs], rotation=20, ha="right")
-    ax.set_ylim(0, 1.12)
-    ax.set_ylabel("success rate (last step)")
-    ax.legend(fontsize=8, frameon=False, loc="center left", bbox_to_anchor=(1.0, 0.5))
-    ax.spines[["top", "right"]].set_visible(False)
+        rates = [row[e].success_rate if e in row else np.nan for e in envs]
+        bars = success_ax.bar(x, rates, width, label=method, color=f"C{k}")
+        counts = [f"{row[e].solved}/{row[e].episodes}" if e in row else "" for e in envs]
+        success_ax.bar_label(bars, labels=counts, fontsize=7, padding=2)
+        returns = [row[e].mean_return if e in row else np.nan for e in envs]
+        spread = [row[e].std_return if e in row else 0.0 for e in envs]
+        return_ax.bar(x, returns, width, yerr=spread, capsize=2, color=f"C{k}", error_kw={"elinewidth": 0.8})
+    for ax in (success_ax, return_ax):
+        ax.set_xticks(np.arange(len(envs)), [e.removesuffix("-v0") for e in envs], rotation=20, ha="right")
+        ax.spines[["top", "right"]].set_visible(False)
+    success_ax.set_ylim(0, 1.12)
+    success_ax.set_ylabel("success rate (last step)")
+    return_ax.set_ylabel("sum of rewards (mean ± std)")
+    return_ax.legend(
+        *success_ax.get_legend_handles_labels(), fontsize=8, frameon=False, loc="center left", bbox_to_anchor=(1.0, 0.5)
+    )
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

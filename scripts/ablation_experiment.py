@@ -1,0 +1,97 @@
+"""The paper's trajectory-optimisation ablation (section 5.3) at the ``quick`` budget.
+
+MPPI (kappa 20), modification 1 only (elites duplicated), modifications 1 + 2 (and carry-over)
+and the full TOPDM (1 + 2 + 3, sparse noise: the ``quick`` preset), all with quick's horizon 10,
+8 iterations and 200 rollouts, on ``--seeds`` seeds. Episodes run as Ray tasks of one CPU each
+(:func:`dexterity.cluster.map_runs`) and resume from their checkpoints, so running the command
+again finishes an interrupted experiment; a finished episode is never planned twice.
+
+    .venv/bin/python scripts/ablation_experiment.py --results results/ablation-egg --seeds 2
+
+Writes one demonstration per method and seed, ``summary.json`` (the table, machine, versions)
+and ``summary.png`` (success rate and sum of rewards per method, as the paper's Figure 4).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import dexterity  # noqa: F401
+from dexterity.cluster import LOCAL, map_runs
+from dexterity.evaluation import format_table, method_of, plot_summary, summarise
+from dexterity.planning.config import preset
+from dexterity.planning.runner import plan_episode
+from dexterity.provenance import library_versions, machine
+
+QUICK_BUDGET = {"horizon": 10, "iterations": 8, "population": 200}
+# label in the figure -> the preset whose search it runs, at the quick budget
+METHODS = {
+    "MPPI, kappa 20": "mppi-kappa20",
+    "mod. 1 (elites duplicated)": "ablation-mod1",
+    "mod. 1+2 (+ carry-over)": "ablation-mod12",
+    "TOPDM, mod. 1+2+3 (+ sparse noise)": "quick",
+}
+
+
+def config_of(name: str):
+    return preset(name) if name == "quick" else preset(name, **QUICK_BUDGET)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--results", type=Path, required=True)
+    parser.add_argument("--env-id", default="EggHandOver-v0")
+    parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--ray", default=LOCAL, help="Ray address (default: this machine)")
+    args = parser.parse_args(argv)
+    if args.seeds < 1:
+        print("error: --seeds must be at least 1", file=sys.stderr)
+        return 2
+    configs = {label: config_of(name) for label, name in METHODS.items()}
+    assert configs["TOPDM, mod. 1+2+3 (+ sparse noise)"] == preset("ablation-full", **QUICK_BUDGET)
+    args.results.mkdir(parents=True, exist_ok=True)
+    jobs = [
+        {
+            "env_id": args.env_id,
+            "config": config,
+            "seed": seed,
+            "checkpoint": args.results / f"{args.env_id}_{config.name}_seed{seed}.npz",
+            "nthread": 1,
+            "progress": False,
+        }
+        for seed in range(args.seeds)
+        for config in configs.values()
+    ]
+
+    def describe(demo) -> str:
+        return f"{method_of(demo)} seed {demo.seed}: solved {demo.solved}, return {sum(demo.rewards):.2f}"
+
+    demos = map_runs(plan_episode, jobs, cpus_per_run=1, address=args.ray, describe=describe, desc="episodes")
+    label_of = {method_of(demo): label for demo, label in zip(demos, [*METHODS] * args.seeds)}
+    rows = [dataclasses.replace(row, method=label_of[row.method]) for row in summarise(demos)]
+    rows.sort(key=lambda row: list(METHODS).index(row.method))
+    print(format_table(rows))
+    plot_summary(rows, args.results / "summary.png")
+    (args.results / "summary.json").write_text(
+        json.dumps(
+            {
+                "experiment": f"TOPDM ablation on {args.env_id} at the quick budget {QUICK_BUDGET}",
+                "machine": machine(),
+                "versions": library_versions(),
+                "presets": METHODS,
+                "rows": [{**dataclasses.asdict(row), "success_rate": row.success_rate} for row in rows],
+            },
+            indent=2,
+        )
+        + "\n"
+    )
+    print(f"-> {args.results / 'summary.png'}, {args.results / 'summary.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
