@@ -116,6 +116,30 @@ def engine_vs_async(env_id: str, rows: int, horizon: int, repeats: int) -> dict:
     }
 
 
+def pipe_overhead(env_id: str, rows: int, horizon: int, repeats: int) -> dict:
+    """What one ``AsyncVectorEnv`` worker adds per step over the same ``env.step`` loop in-process."""
+    env, snapshot = start(env_id)
+    actions = np.random.default_rng(2).uniform(-1, 1, (rows, horizon, env.model.nu))
+    vector = gym.vector.AsyncVectorEnv([lambda: gym.make(env_id)])
+    vector.reset(seed=0)
+
+    def in_process() -> None:
+        for row in actions:
+            env.set_state(snapshot)
+            for action in row:
+                env.step(action)
+
+    def one_worker() -> None:
+        for row in actions:
+            vector.call("set_state", snapshot)
+            for action in row:
+                vector.step(action[None])
+
+    extra = [(timed(one_worker) - timed(in_process)) / (rows * horizon) for _ in range(repeats)]
+    vector.close()
+    return {"env_id": env_id, "rows": rows, "horizon": horizon, "extra_ms_per_step": 1e3 * float(np.median(extra))}
+
+
 def planner_overhead(env_id: str, repeats: int) -> dict:
     env, snapshot = start(env_id)
     config = preset("quick")
@@ -146,6 +170,8 @@ def main() -> None:
         f"(b) engine {async_result['speedup_over_async']:.1f}x faster than AsyncVectorEnv ({CORES} workers);"
         f" {async_result['attainable_speedup_on_this_machine']:.1f}x is the most {CORES} cores allow"
     )
+    pipe = pipe_overhead("EggHandOver-v0", rows // 4, horizon, repeats)
+    print(f"    one AsyncVectorEnv worker adds {pipe['extra_ms_per_step']:.2f} ms per step to env.step")
     overhead = planner_overhead("EggHandOver-v0", repeats)
     print(f"(c) planner overhead {overhead['overhead_fraction']:.1%} of a planning step (preset quick)")
     path = write_results(
@@ -155,6 +181,7 @@ def main() -> None:
             "cores": CORES,
             "physics": physics,
             "async_vector_env": async_result,
+            "async_vector_env_pipe": pipe,
             "planner_overhead": overhead,
         },
     )
