@@ -108,7 +108,16 @@ def _run_record(seed: int, rows: list[EvalRecord], summary: dict[str, Any]) -> d
     }
 
 
-def summarise(args: argparse.Namespace, steps: int, wall_seconds: float) -> None:
+def earlier_wall_seconds(results: Path) -> list[float]:
+    """Wall time of the earlier invocations that this one resumes or extends (from their summary)."""
+    path = results / "summary.json"
+    if not path.is_file():
+        return []
+    summary = json.loads(path.read_text())
+    return summary.get("wall_seconds_by_invocation", [summary["wall_seconds"]])
+
+
+def summarise(args: argparse.Namespace, steps: int, wall_seconds: list[float]) -> None:
     """Combined curves, the Figure 5 plot and the summary, from every run folder written so far."""
     groups: dict[str, list[list[EvalRecord]]] = {}
     results: dict[str, Any] = {}
@@ -144,7 +153,8 @@ def summarise(args: argparse.Namespace, steps: int, wall_seconds: float) -> None
             "demonstrations": str(args.demos),
             "workers": args.workers,
             "torch_threads_per_run": args.threads,
-            "wall_seconds": wall_seconds,
+            "wall_seconds": sum(wall_seconds),
+            "wall_seconds_by_invocation": wall_seconds,
             "machine": machine(),
             "versions": library_versions(),
             "methods": results,
@@ -202,15 +212,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         for folder, preset_name, source in methods(args).values()
     ]
     log.info("%d runs of %d steps each into %s", len(jobs), steps, args.results)
+    earlier = earlier_wall_seconds(args.results)
     started = time.perf_counter()
     if args.workers == 1:
         for job in jobs:
             run(job)
-            summarise(args, steps, time.perf_counter() - started)
+            summarise(args, steps, [*earlier, time.perf_counter() - started])
     else:
         with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
             for _ in pool.imap_unordered(run, jobs):
-                summarise(args, steps, time.perf_counter() - started)
+                summarise(args, steps, [*earlier, time.perf_counter() - started])
     log.info("done: %s", args.results / "summary.json")
     return 0
 

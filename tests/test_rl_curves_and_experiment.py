@@ -98,4 +98,5 @@ def test_experiment_script_with_a_tiny_budget(tmp_path, monkeypatch):
     summary = json.loads((tmp_path / "summary.json").read_text())
     ours = summary["methods"]["TD3 + our TOPDM demo restarts, beta 0.7"]
     assert ours["demonstrations"] == str(planned) and len(ours["runs"]) == 2
+    assert len(summary["wall_seconds_by_invocation"]) == 2  # the first invocation's time is kept
     assert (tmp_path / "td3" / "seed1" / "policy.pt").stat().st_mtime_ns == finished
