@@ -97,6 +97,19 @@ def test_evaluate_prints_a_table_and_writes_a_plot(planned, tmp_path):
     assert "TOPDM (quick+elite_frac=0.1+" in result.stdout and "EggHandOver-v0" in result.stdout
     image = iio.imread(plot)
     assert image.ndim == 3 and image.shape[0] > 100
+    assert "note:" not in result.stdout  # every episode ran to its end
+
+
+def test_evaluate_points_out_episodes_that_stopped_short(planned, tmp_path):
+    from dexterity.data.demonstration import load_demonstration
+
+    out, _ = planned
+    demo = load_demonstration(out / f"{TINY_RUN}_seed0.npz")
+    for name in ("actions", "states", "rewards", "success", "plan_best_scores", "plan_seconds", "plan_sim_steps"):
+        getattr(demo, name).pop()  # as a checkpoint one step before the end
+    demo.save(tmp_path / "unfinished.npz")
+    result = dexterity("evaluate", str(tmp_path), str(out / f"{TINY_RUN}_seed1.npz"))
+    assert "note: 1 of 2 stop before their planned episode length" in result.stdout
 
 
 def test_user_errors_exit_2_with_one_line(tmp_path):

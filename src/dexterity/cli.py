@@ -158,8 +158,15 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from dexterity.data.demonstration import load_demonstration
     from dexterity.evaluation import format_table, plot_summary, summarise
 
-    rows = summarise([load_demonstration(p) for p in expand_paths(args.demos)])
+    demos = [load_demonstration(p) for p in expand_paths(args.demos)]
+    rows = summarise(demos)
     print(format_table(rows))
+    short = [d for d in demos if d.steps < d.config.get("episode_steps", d.steps)]
+    if short:
+        print(
+            f"note: {len(short)} of {len(demos)} stop before their planned episode length: unfinished"
+            " checkpoints of running or interrupted runs, or episodes that ended early (a fallen Humanoid)"
+        )
     if args.plot:
         print(f"plot -> {plot_summary(rows, args.plot)}")
     if args.json:
