@@ -37,8 +37,11 @@ METHODS = {
 }
 
 
-def config_of(name: str):
-    return preset(name) if name == "quick" else preset(name, **QUICK_BUDGET)
+def config_of(name: str, budget: dict[str, int]):
+    """At quick's own budget the full method is the ``quick`` preset itself (its runs are reused)."""
+    if name == "quick":
+        return preset("quick") if budget == QUICK_BUDGET else preset("ablation-full", **budget)
+    return preset(name, **budget)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,19 +49,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", type=Path, required=True)
     parser.add_argument("--env-id", default="EggHandOver-v0")
     parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--episode-steps", type=int, default=None, help="default: the paper's")
+    parser.add_argument("--budget", nargs=3, type=int, metavar=("HORIZON", "ITERATIONS", "POPULATION"))
     parser.add_argument("--ray", default=LOCAL, help="Ray address (default: this machine)")
     args = parser.parse_args(argv)
-    if args.seeds < 1:
-        print("error: --seeds must be at least 1", file=sys.stderr)
+    budget = dict(zip(QUICK_BUDGET, args.budget)) if args.budget else QUICK_BUDGET
+    try:
+        if args.seeds < 1:
+            raise ValueError("--seeds must be at least 1")
+        configs = {label: config_of(name, budget) for label, name in METHODS.items()}
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
         return 2
-    configs = {label: config_of(name) for label, name in METHODS.items()}
-    assert configs["TOPDM, mod. 1+2+3 (+ sparse noise)"] == preset("ablation-full", **QUICK_BUDGET)
     args.results.mkdir(parents=True, exist_ok=True)
     jobs = [
         {
             "env_id": args.env_id,
             "config": config,
             "seed": seed,
+            "episode_steps": args.episode_steps,
             "checkpoint": args.results / f"{args.env_id}_{config.name}_seed{seed}.npz",
             "nthread": 1,
             "progress": False,
@@ -79,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     (args.results / "summary.json").write_text(
         json.dumps(
             {
-                "experiment": f"TOPDM ablation on {args.env_id} at the quick budget {QUICK_BUDGET}",
+                "experiment": f"TOPDM ablation on {args.env_id} at the budget {budget}",
                 "machine": machine(),
                 "versions": library_versions(),
                 "presets": METHODS,

@@ -53,7 +53,10 @@ def map_runs(
     ray = _ray()
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(address=None if address == LOCAL else address, include_dashboard=False, log_to_driver=True)
+        try:
+            ray.init(address=None if address == LOCAL else address, include_dashboard=False, log_to_driver=True)
+        except ConnectionError as error:
+            raise ValueError(f"no Ray cluster at {address!r}: {error}") from None
     try:
         available = int(ray.cluster_resources().get("CPU", 0))
         if available < cpus_per_run:
