@@ -1,0 +1,51 @@
+"""The ablation experiment script end to end on a tiny budget: four methods, a table, a figure, resume."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("ray")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("ablation_experiment", ROOT / "scripts" / "ablation_experiment.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    return script
+
+
+def test_tiny_ablation_runs_every_method_once_and_resumes(tmp_path, capsys):
+    script = load_script()
+    argv = ["--results", str(tmp_path), "--seeds", "1", "--episode-steps", "3", "--budget", "2", "2", "20"]
+    assert script.main(argv) == 0
+    files = sorted(tmp_path.glob("*.npz"))
+    assert [f.name for f in files] == [
+        f"EggHandOver-v0_{name}+horizon=2+iterations=2+population=20_seed0.npz"
+        for name in ("ablation-full", "ablation-mod1", "ablation-mod12", "mppi-kappa20")
+    ]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [row["method"] for row in summary["rows"]] == list(script.METHODS)
+    assert all(row["episodes"] == 1 for row in summary["rows"])
+    assert len({row["mean_sim_steps"] for row in summary["rows"]}) == 1  # an equal budget for every method
+    assert (tmp_path / "summary.png").stat().st_size > 10_000
+    before = {f: f.stat().st_mtime_ns for f in files}
+    assert script.main(argv) == 0  # everything finished: nothing is planned again
+    assert {f: f.stat().st_mtime_ns for f in files} == before
+
+
+def test_the_quick_budget_reuses_the_quick_presets_runs():
+    script = load_script()
+    full = script.config_of("quick", script.QUICK_BUDGET)
+    assert full.name == "quick"
+    assert full == script.config_of("ablation-full", script.QUICK_BUDGET)  # the same search, by value
+
+
+def test_bad_seed_count(tmp_path, capsys):
+    assert load_script().main(["--results", str(tmp_path), "--seeds", "0"]) == 2
+    assert "--seeds must be at least 1" in capsys.readouterr().err
