@@ -45,6 +45,12 @@ def test_plan_again_resumes_finished_episodes_without_replanning(planned):
     assert {f: f.stat().st_mtime_ns for f in out.glob("*.npz")} == before
 
 
+def test_a_horizon_longer_than_the_episode_is_refused_before_any_run_starts(tmp_path):
+    result = dexterity("plan", "EggHandOver-v0", "--set", "horizon=60", "--out", str(tmp_path), "--ray", check=False)
+    assert result.returncode == 2 and result.stderr.strip().endswith("horizon 60 is longer than the episode (50 steps)")
+    assert "Ray" not in result.stderr and not list(tmp_path.iterdir())
+
+
 def test_plan_on_ray_makes_the_same_demonstrations(planned, tmp_path):
     pytest.importorskip("ray")
     from dexterity.data.demonstration import load_demonstration

@@ -58,7 +58,9 @@ def _plan_runs(
 ) -> list:
     """Plan one episode per seed into ``out``, one after another or as Ray tasks (``ray`` address)."""
     from dexterity.evaluation import format_table, summarise
-    from dexterity.planning.runner import plan_episode
+    from dexterity.planning.runner import paper_episode_steps, plan_episode
+
+    config.check_episode(episode_steps or paper_episode_steps(env_id))  # before any run starts anywhere
 
     def path(seed: int) -> Path:
         return out / f"{env_id}_{config.name}_seed{seed}.npz"
