@@ -11,6 +11,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from dexterity import provenance
+from dexterity.files import atomic_write_bytes
 
 RESULTS = Path(__file__).resolve().parent / "results"
 LOAD_BEFORE = os.getloadavg()  # when the benchmark started: other work then lowers every all-core ratio
@@ -49,9 +50,5 @@ def median_seconds(work: Callable[[], object], repeats: int) -> tuple[float, lis
 
 
 def write_results(name: str, results: dict) -> Path:
-    RESULTS.mkdir(exist_ok=True)
-    path = RESULTS / f"{name}.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"machine": machine(), **results}, indent=2) + "\n")
-    tmp.replace(path)
-    return path
+    text = json.dumps({"machine": machine(), **results}, indent=2) + "\n"  # machine first: not sorted
+    return atomic_write_bytes(RESULTS / f"{name}.json", text.encode())

@@ -23,6 +23,7 @@ from pathlib import Path
 import dexterity  # noqa: F401
 from dexterity.cluster import LOCAL, map_runs
 from dexterity.evaluation import format_table, method_of, plot_summary, summarise
+from dexterity.files import atomic_write_bytes
 from dexterity.planning.config import preset
 from dexterity.planning.runner import plan_episode
 from dexterity.provenance import library_versions, machine
@@ -85,19 +86,14 @@ def main(argv: list[str] | None = None) -> int:
     rows.sort(key=lambda row: list(METHODS).index(row.method))
     print(format_table(rows))
     plot_summary(rows, args.results / "summary.png")
-    (args.results / "summary.json").write_text(
-        json.dumps(
-            {
-                "experiment": f"TOPDM ablation on {args.env_id} at the budget {budget}",
-                "machine": machine(),
-                "versions": library_versions(),
-                "presets": METHODS,
-                "rows": [{**dataclasses.asdict(row), "success_rate": row.success_rate} for row in rows],
-            },
-            indent=2,
-        )
-        + "\n"
-    )
+    summary = {
+        "experiment": f"TOPDM ablation on {args.env_id} at the budget {budget}",
+        "machine": machine(),
+        "versions": library_versions(),
+        "presets": METHODS,
+        "rows": [{**dataclasses.asdict(row), "success_rate": row.success_rate} for row in rows],
+    }
+    atomic_write_bytes(args.results / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     print(f"-> {args.results / 'summary.png'}, {args.results / 'summary.json'}")
     return 0
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from dexterity.files import atomic_write_bytes
 from dexterity.provenance import library_versions, machine
 
 
@@ -45,8 +46,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=20)
     args = parser.parse_args()
     results = {policy: episodes(policy, args.seeds) for policy in ("random", "zero")}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"machine": machine(), "versions": library_versions(), **results}, indent=2) + "\n")
+    summary = {"machine": machine(), "versions": library_versions(), **results}
+    atomic_write_bytes(args.out, (json.dumps(summary, indent=2) + "\n").encode())
     print(json.dumps(results, indent=2))
 
 

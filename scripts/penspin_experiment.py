@@ -32,10 +32,10 @@ from pathlib import Path
 from typing import Any
 
 import dexterity  # noqa: F401
+from dexterity.files import atomic_write_json
 from dexterity.provenance import library_versions, machine
 from dexterity.rl import PRESETS, preset, train
 from dexterity.rl.curves import EvalRecord, plot_curves, read_curves, write_curves
-from dexterity.rl.files import atomic_write_json
 from dexterity.rl.throughput import Throughput
 from dexterity.rl.trainer import CURVE_CSV, PAPER_TOTAL_STEPS, SUMMARY
 

@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dexterity.files import atomic_write
+
 FORMAT = "dexterity-demonstration"
 FORMAT_VERSION = 1
 _ARRAYS = (
@@ -117,15 +119,7 @@ class Demonstration:
 
     def save(self, path: str | os.PathLike, extra: dict[str, np.ndarray] | None = None) -> Path:
         """Write atomically: a crash mid-write leaves the previous file intact."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as handle:
-            np.savez_compressed(handle, **self.arrays(), **(extra or {}))
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-        return path
+        return atomic_write(path, lambda handle: np.savez_compressed(handle, **self.arrays(), **(extra or {})))
 
 
 def _fail(path: Path, reason: str) -> DemonstrationError:

@@ -68,9 +68,19 @@ def reset_single_hand(task: Task, data: mujoco.MjData, rng: np.random.Generator)
         data.qpos[quat] /= np.linalg.norm(data.qpos[quat])
         mujoco.mj_forward(model, data)
         _settle(task, data)
-        if data.qpos[position[2]] > ON_PALM_HEIGHT:
+        if object_on_palm(task, data.qpos):
             return
     raise RuntimeError(f"the object fell off the palm in {MAX_RESET_TRIES} resets in a row")
+
+
+def object_on_palm(task: Task, qpos: np.ndarray) -> bool:
+    """The single-hand reset's acceptance test: the object's centre above 4 cm."""
+    return bool(qpos[task.object_qpos[0][2]] > ON_PALM_HEIGHT)
+
+
+def reset_could_produce(task: Task, qpos: np.ndarray) -> bool:
+    """Whether the task's reset rule accepts a state with these positions (only the single-hand one tests)."""
+    return task.spec.definition.reset != "single_hand" or object_on_palm(task, qpos)
 
 
 RESET_RULES = {"settle": reset_settle, "overarm": reset_overarm, "single_hand": reset_single_hand}

@@ -24,8 +24,8 @@ import torch
 from stable_baselines3 import TD3
 from stable_baselines3.common.buffers import DictReplayBuffer
 
+from dexterity.files import atomic_write
 from dexterity.rl.agent import training_env
-from dexterity.rl.files import atomic_write
 from dexterity.rl.seeding import random_state, set_random_state
 
 CHECKPOINT_FORMAT = "dexterity-td3-checkpoint"

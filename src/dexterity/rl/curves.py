@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dexterity.rl.files import atomic_write_bytes
+from dexterity.files import atomic_write_bytes
 
 
 @dataclass(frozen=True)

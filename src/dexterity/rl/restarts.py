@@ -33,7 +33,7 @@ import numpy as np
 from dexterity.data.convert import convert_scdm
 from dexterity.data.demonstration import Demonstration, expand_paths, load_demonstration
 from dexterity.envs.registry import task_spec
-from dexterity.envs.resets import ON_PALM_HEIGHT
+from dexterity.envs.resets import reset_could_produce
 from dexterity.envs.task import Task
 from dexterity.sim.state import frozen_copy, state_slices
 
@@ -98,18 +98,12 @@ def _points(path: Path, demo: Demonstration, task: Task) -> list[RestartPoint]:
     zero = np.zeros(len(demo.actions[0]) if demo.actions else int(demo.layout[2]))
     states = [demo.initial_state, *demo.states]
     previous = [zero, *demo.actions]
+    qpos = state_slices(task.model)["qpos"]
     return [
         RestartPoint(s, a, f"{path.name}[{t}]")
         for t, (s, a) in enumerate(zip(states, previous))
-        if _reset_could_start_here(task, s)
+        if reset_could_produce(task, s[qpos])
     ]
-
-
-def _reset_could_start_here(task: Task, state: np.ndarray) -> bool:
-    if task.spec.definition.reset != "single_hand":
-        return True  # the other resets accept any state they produce
-    qpos = state[state_slices(task.model)["qpos"]]
-    return bool(qpos[task.object_qpos[0][2]] > ON_PALM_HEIGHT)
 
 
 def _scdm_points(path: Path, env_id: str, task: Task) -> list[RestartPoint]:

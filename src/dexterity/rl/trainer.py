@@ -32,13 +32,13 @@ from typing import Any
 import gymnasium as gym
 import torch
 
+from dexterity.files import atomic_write_json
 from dexterity.provenance import library_versions, machine
 from dexterity.rl.agent import make_agent, make_training_env, training_env
 from dexterity.rl.checkpoint import CHECKPOINT_FORMAT, read_file, restore_checkpoint, save_checkpoint, save_policy
 from dexterity.rl.config import PRESETS, TD3DemoConfig
 from dexterity.rl.curves import EvalRecord, plot_curves, write_curves
 from dexterity.rl.evaluation import evaluate
-from dexterity.rl.files import atomic_write_json
 from dexterity.rl.restarts import RestartPoint, load_restart_points, points_digest
 from dexterity.rl.seeding import run_seeds, seed_model, seed_process
 from dexterity.rl.throughput import Throughput

@@ -1,4 +1,8 @@
-"""Atomic file writes: a crash mid-write leaves the previous file intact, never half a file."""
+"""Atomic file writes: a crash mid-write leaves the previous file intact, never half a file.
+
+Every file a long run or an experiment leaves behind goes through here: demonstrations and
+checkpoints, training curves and summaries, benchmark results.
+"""
 
 from __future__ import annotations
 
