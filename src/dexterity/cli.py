@@ -69,6 +69,8 @@ def _plan_runs(
         verdict = "solved" if demo.solved else "not solved"
         return f"seed {demo.seed}: {verdict}, return {sum(demo.rewards):.2f} -> {path(demo.seed)}"
 
+    if ray is not None:
+        threads = max(threads, 1)  # a Ray task owns its CPUs: "all cores" would oversubscribe the node
     jobs = [
         {
             "env_id": env_id,
@@ -88,11 +90,10 @@ def _plan_runs(
     else:
         from dexterity.cluster import map_runs
 
-        cpus = max(threads, 1)  # a task owns its CPUs: "all cores" would oversubscribe the node
         demos = map_runs(
             plan_episode,
-            [{**job, "nthread": cpus, "progress": False} for job in jobs],
-            cpus,
+            [{**job, "progress": False} for job in jobs],
+            threads,
             ray,
             describe,
             desc=f"{env_id} episodes",
