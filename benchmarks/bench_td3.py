@@ -13,7 +13,7 @@ from pathlib import Path
 
 import dexterity  # noqa: F401
 from common import write_results
-from dexterity.rl import preset, train
+from dexterity.rl import td3_preset, train
 
 DEMOS = Path(__file__).resolve().parents[2] / "shared" / "data" / "scdm" / "penspin_demos"
 PAPER_STEPS = 10_000_000
@@ -25,11 +25,11 @@ def main() -> None:
     parser.add_argument("--demos", type=Path, default=DEMOS)
     args = parser.parse_args()
     warmup, learning = (500, 1000) if args.quick else (2000, 4000)
-    config = preset("paper", learning_starts=warmup, eval_every=warmup + learning, eval_episodes=1)
+    config = td3_preset("paper", learning_starts=warmup, eval_every=warmup + learning, eval_episodes=1)
     with tempfile.TemporaryDirectory() as out:
         result = train("PenSpin-v0", config, [args.demos], seed=0, out_dir=out, total_steps=warmup + learning)
     rates = result.throughput.rates()
-    projected = result.throughput.projected_seconds(preset("paper"), PAPER_STEPS, 250)
+    projected = result.throughput.projected_seconds(td3_preset("paper"), PAPER_STEPS, 250)
     for name, value in rates.items():
         print(f"{name:32s} {value:10.1f}" if value else f"{name:32s} -")
     print(f"paper's 10M steps on this machine, one run: {projected / 3600:.1f} h")

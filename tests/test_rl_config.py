@@ -8,11 +8,11 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from dexterity.rl.config import PRESETS, TD3DemoConfig, preset  # noqa: E402
+from dexterity.rl.config import PRESETS, TD3DemoConfig, td3_preset  # noqa: E402
 
 
 def test_defaults_are_the_spec():
-    c = preset("paper")
+    c = td3_preset("paper")
     assert (c.hidden_sizes, c.learning_rate, c.tau, c.policy_delay, c.batch_size, c.gamma) == (
         (256, 256),
         3e-4,
@@ -36,16 +36,16 @@ def test_defaults_are_the_spec():
 
 
 def test_presets_differ_from_the_paper_where_their_names_say():
-    assert preset("paper-no-coupling") == preset("paper", beta=1.0)
-    assert preset("td3-only") == preset("paper", beta=1.0, p_demo=0.0, p_reset=0.0)
-    assert not preset("td3-only").uses_demonstrations and preset("paper").uses_demonstrations
-    assert preset("paper-text") == preset("paper", p_reset=0.0, decay_per="step")
+    assert td3_preset("paper-no-coupling") == td3_preset("paper", beta=1.0)
+    assert td3_preset("td3-only") == td3_preset("paper", beta=1.0, p_demo=0.0, p_reset=0.0)
+    assert not td3_preset("td3-only").uses_demonstrations and td3_preset("paper").uses_demonstrations
+    assert td3_preset("paper-text") == td3_preset("paper", p_reset=0.0, decay_per="step")
     assert {"paper", "paper-no-coupling", "td3-only", "tiny"} <= set(PRESETS)
     assert all(name == config.name for name, config in PRESETS.items())
 
 
 def test_dict_round_trip():
-    config = preset("tiny", hidden_sizes=[8, 4])
+    config = td3_preset("tiny", hidden_sizes=[8, 4])
     assert config.hidden_sizes == (8, 4)
     assert TD3DemoConfig.from_dict(config.to_dict()) == config
 
@@ -69,11 +69,11 @@ def test_dict_round_trip():
 )
 def test_bad_settings_name_the_problem(overrides, message):
     with pytest.raises(ValueError, match=re.escape(message)):
-        preset("paper", **overrides)
+        td3_preset("paper", **overrides)
 
 
 def test_misspelt_setting_and_unknown_preset():
     with pytest.raises(ValueError, match="unknown TD3 setting\\(s\\) betta; known: .*beta"):
-        preset("paper", betta=0.5)
+        td3_preset("paper", betta=0.5)
     with pytest.raises(ValueError, match="unknown TD3 preset 'papper'; known: paper, "):
-        preset("papper")
+        td3_preset("papper")

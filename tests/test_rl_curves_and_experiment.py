@@ -12,12 +12,11 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from dexterity.rl.config import preset  # noqa: E402
+from dexterity.rl.config import td3_preset  # noqa: E402
 from dexterity.rl.curves import EvalRecord, band, plot_curves, read_curves, write_curves  # noqa: E402
 from dexterity.rl.throughput import Throughput  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-PENSPIN_DEMOS = ROOT.parent / "shared" / "data" / "scdm" / "penspin_demos"
 
 
 def _row(step: int, seed: int, value: float) -> EvalRecord:
@@ -46,19 +45,17 @@ def test_curves_round_trip_and_plot(tmp_path):
 
 def test_projection_uses_each_phase_rate():
     throughput = Throughput()
-    assert throughput.projected_seconds(preset("paper"), 10_000_000, 250) is None
+    assert throughput.projected_seconds(td3_preset("paper"), 10_000_000, 250) is None
     throughput.add_training(1000, 0, 1.0)  # warm-up at 1000 steps/s
     throughput.add_training(100, 100, 1.0)  # learning at 100 steps/s
     throughput.add_evaluation(500, 1.0)
     expected = 25_000 / 1000 + (10_000_000 - 25_000) / 100 + (2000 + 1) * 10 * 250 / 500
-    assert throughput.projected_seconds(preset("paper"), 10_000_000, 250) == pytest.approx(expected)
+    assert throughput.projected_seconds(td3_preset("paper"), 10_000_000, 250) == pytest.approx(expected)
     assert (throughput + throughput).learning_updates == 200
     assert Throughput.from_dict({**throughput.to_dict(), **throughput.rates()}) == throughput
 
 
-def test_experiment_script_with_a_tiny_budget(tmp_path, monkeypatch):
-    if not PENSPIN_DEMOS.is_dir():
-        pytest.skip(f"the authors' PenSpin demonstrations are not at {PENSPIN_DEMOS}")
+def test_experiment_script_with_a_tiny_budget(tmp_path, monkeypatch, scdm_data):
     spec = importlib.util.spec_from_file_location("penspin_experiment", ROOT / "scripts" / "penspin_experiment.py")
     script = importlib.util.module_from_spec(spec)
     monkeypatch.setitem(sys.modules, spec.name, script)  # its dataclass looks its module up there
@@ -72,6 +69,7 @@ def test_experiment_script_with_a_tiny_budget(tmp_path, monkeypatch):
         "checkpoint_every": "60",
     }
     argv = ["--results", str(tmp_path), "--total-steps", "360", "--seeds", "2"]
+    argv += ["--demos", str(scdm_data / "penspin_demos")]
     argv += [arg for key, value in overrides.items() for arg in ("--set", f"{key}={value}")]
     assert script.main(argv) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -85,18 +83,19 @@ def test_experiment_script_with_a_tiny_budget(tmp_path, monkeypatch):
     assert script.main(["--results", str(tmp_path), "--total-steps", "2"]) == 2
 
     # our own planner's demonstrations add a fourth method; the three finished ones are not rerun
-    from dexterity.planning.config import preset as planner_preset
+    from dexterity.planning.config import preset
     from dexterity.planning.runner import plan_episode
 
     planned = tmp_path / "planned"
     planned.mkdir()
-    tiny_planner = planner_preset("paper", horizon=2, iterations=1, population=20, elite_frac=0.1)
+    tiny_planner = preset("paper", horizon=2, iterations=1, population=20, elite_frac=0.1)
     plan_episode("PenSpin-v0", tiny_planner, seed=0, episode_steps=3, progress=False).save(planned / "spin.npz")
-    finished = (tmp_path / "td3" / "seed1" / "policy.pt").stat().st_mtime_ns
+    # what a finished run recorded: a rerun would add training seconds and evaluations to it
+    finished = (tmp_path / "td3" / "seed1" / "summary.json").read_text()
     argv[argv.index("360")] = "480"
     assert script.main([*argv, "--planner-demos", str(planned)]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     ours = summary["methods"]["TD3 + our TOPDM demo restarts, beta 0.7"]
     assert ours["demonstrations"] == str(planned) and len(ours["runs"]) == 2
     assert len(summary["wall_seconds_by_invocation"]) == 2  # the first invocation's time is kept
-    assert (tmp_path / "td3" / "seed1" / "policy.pt").stat().st_mtime_ns == finished
+    assert (tmp_path / "td3" / "seed1" / "summary.json").read_text() == finished

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -14,8 +12,6 @@ pytest.importorskip("stable_baselines3")
 import dexterity  # noqa: E402, F401
 from dexterity.rl.normaliser import ObservationNormaliser  # noqa: E402
 from dexterity.rl.spin import SPIN_WINDOW, longest_run, spin_steps, spinning  # noqa: E402
-
-PENSPIN_DEMOS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "scdm" / "penspin_demos"
 
 
 def test_statistics_merge_exactly_in_any_chunking():
@@ -56,13 +52,11 @@ def test_spinning_needs_a_sustained_spin_and_a_pen_in_the_hand():
     assert longest_run([True, False, True, True, False]) == 2 and SPIN_WINDOW == 10
 
 
-def test_the_authors_demos_spin_for_52_to_107_steps():
-    if not PENSPIN_DEMOS.is_dir():
-        pytest.skip(f"the authors' PenSpin demonstrations are not at {PENSPIN_DEMOS}")
+def test_the_authors_demos_spin_for_52_to_107_steps(scdm_data):
     task = gym.make("PenSpin-v0").unwrapped.task
     spin_dof, z_index = task.pen_spin_dof, task.object_qpos[0][2]
     runs = []
-    for path in sorted(PENSPIN_DEMOS.glob("*.npz")):
+    for path in sorted((scdm_data / "penspin_demos").glob("*.npz")):
         record = np.load(path)
         runs.append(spin_steps(record["qvel"][:, spin_dof], record["qpos"][:, z_index]))
     assert (min(runs), max(runs)) == (52, 107)

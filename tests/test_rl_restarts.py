@@ -12,18 +12,13 @@ pytest.importorskip("stable_baselines3")
 
 import dexterity  # noqa: E402, F401
 from dexterity.data.demonstration import Demonstration  # noqa: E402
-from dexterity.rl.restarts import load_restart_points, points_digest  # noqa: E402
+from dexterity.rl.restart_points import load_restart_points, points_digest  # noqa: E402
 from dexterity.sim.state import Snapshot, read_state, state_size, state_slices  # noqa: E402
-
-SCDM = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "scdm"
-PENSPIN_DEMOS = SCDM / "penspin_demos"
 
 
 @pytest.fixture(scope="module")
-def authors_demos() -> Path:
-    if not PENSPIN_DEMOS.is_dir():
-        pytest.skip(f"the authors' PenSpin demonstrations are not at {PENSPIN_DEMOS}")
-    return PENSPIN_DEMOS
+def authors_demos(scdm_data) -> Path:
+    return scdm_data / "penspin_demos"
 
 
 def test_every_state_of_the_authors_demos_with_its_previous_action(authors_demos):
@@ -40,6 +35,7 @@ def test_every_state_of_the_authors_demos_with_its_previous_action(authors_demos
             assert point.origin == f"{path.name}[{t}]"
             expected = record["actions"][t - 1] if t else np.zeros(20)
             np.testing.assert_array_equal(point.previous_action, expected)
+            assert point.has_previous_action == (t > 0)  # none at a demonstration's first state
             env.set_state(Snapshot(point.state, np.zeros(0), 0))
             np.testing.assert_array_equal(env.data.qpos, record["qpos"][t])
             np.testing.assert_array_equal(env.data.qvel, record["qvel"][t])
@@ -48,8 +44,8 @@ def test_every_state_of_the_authors_demos_with_its_previous_action(authors_demos
     assert points_digest(points) == points_digest(load_restart_points([*files], "PenSpin-v0"))
 
 
-def test_an_scdm_trajectory_of_another_environment_is_refused(authors_demos):
-    egg = SCDM / "prerun" / "EggHandOver-v0" / "success_1.npz"
+def test_an_scdm_trajectory_of_another_environment_is_refused(authors_demos, scdm_data):
+    egg = scdm_data / "prerun" / "EggHandOver-v0" / "success_1.npz"
     if not egg.is_file():
         pytest.skip(f"{egg} is missing")
     with pytest.raises(ValueError, match="an SCDM trajectory of EggHandOver-v0, not of PenSpin-v0"):
@@ -82,9 +78,11 @@ def test_project_demonstration_file(tmp_path):
     assert len(points) == demo.steps + 1
     np.testing.assert_array_equal(points[0].state, demo.initial_state)
     np.testing.assert_array_equal(points[0].previous_action, np.zeros(20))
+    assert not points[0].has_previous_action
     for k in range(demo.steps):
         np.testing.assert_array_equal(points[k + 1].state, demo.states[k])
         np.testing.assert_array_equal(points[k + 1].previous_action, demo.actions[k])
+        assert points[k + 1].has_previous_action
     other = _project_demo("HandManipulatePenFullPaper-v0").save(tmp_path / "other" / "pen.npz")
     with pytest.raises(ValueError, match="PenSpin-v0"):
         load_restart_points([other], "PenSpin-v0")

@@ -11,9 +11,9 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import dexterity  # noqa: E402, F401
-from dexterity.rl.coupling import PREVIOUS_ACTION, ActionCoupling  # noqa: E402
-from dexterity.rl.restarts import RestartPoint  # noqa: E402
-from dexterity.rl.segments import SEGMENT_STREAM, RestartSchedule, SegmentRestarts  # noqa: E402
+from dexterity.rl.coupling import HAS_PREVIOUS_ACTION, PREVIOUS_ACTION, ActionCoupling  # noqa: E402
+from dexterity.rl.restart_points import RestartPoint  # noqa: E402
+from dexterity.rl.restart_segments import SEGMENT_STREAM, RestartSchedule, SegmentRestarts  # noqa: E402
 from dexterity.sim.state import read_state  # noqa: E402
 
 NEVER = RestartSchedule(0.0, 0.0, 1.0)
@@ -92,7 +92,7 @@ def test_segment_kinds_follow_the_seeded_stream_and_decay(points):
 def test_segments_truncate_and_episodes_end_at_their_time_limit(points):
     env = make(points, NEVER, segment_length=15, episode_steps=250)
     _, info = env.reset(seed=0)
-    assert info["segment"] == "episode" and info["new_episode"]
+    assert info["segment"] == "episode" and info["new_episode"] and not info[HAS_PREVIOUS_ACTION]
     truncations = []
     for t in range(1, 251):
         _, _, terminated, truncated, info = env.step(np.zeros(20))
@@ -101,6 +101,7 @@ def test_segments_truncate_and_episodes_end_at_their_time_limit(points):
             truncations.append(t)
             _, reset_info = env.reset()
             assert reset_info["new_episode"] == (t == 250)
+            assert reset_info[HAS_PREVIOUS_ACTION] == (t != 250)  # a new episode has none
     assert truncations == [*range(15, 250, 15), 250]
 
 
@@ -113,18 +114,37 @@ def test_demo_restart_loads_the_state_and_its_previous_action(points):
         np.testing.assert_array_equal(read_state(env.unwrapped.model, env.unwrapped.data), point.state)
         np.testing.assert_array_equal(info[PREVIOUS_ACTION], point.previous_action)
         np.testing.assert_array_equal(observation[PREVIOUS_ACTION], point.previous_action.astype(np.float32))
+        assert info[HAS_PREVIOUS_ACTION] and observation[HAS_PREVIOUS_ACTION][0] == 1.0
         mu = np.zeros(20, np.float32)
         executed = env.step(mu)[4]["executed_action"]
         np.testing.assert_allclose(executed, 0.3 * point.previous_action, atol=1e-7)
 
 
-def test_fresh_reset_has_zero_previous_action(points):
+def test_a_restart_at_a_demonstrations_first_state_starts_uncoupled(points):
+    env = gym.make("PenSpin-v0").unwrapped
+    env.reset(seed=8)
+    first = RestartPoint(read_state(env.model, env.data), np.zeros(20), "demo[0]", has_previous_action=False)
+    coupled = ActionCoupling(make([first], RestartSchedule(1.0, 0.0, 1.0)), beta=0.7)
+    observation, info = coupled.reset(seed=0)
+    assert info["segment"] == "demo" and not info[HAS_PREVIOUS_ACTION]
+    np.testing.assert_array_equal(observation[PREVIOUS_ACTION], np.zeros(20, np.float32))
+    np.testing.assert_array_equal(observation[HAS_PREVIOUS_ACTION], [0.0])
+    mu = np.linspace(-1, 1, 20).astype(np.float32)
+    np.testing.assert_array_equal(coupled.step(mu)[4]["executed_action"], mu)  # a_0 = mu_0, not 0.7 mu_0
+    with pytest.raises(ValueError, match=re.escape("restart point bad[0] has no previous action, but a nonzero")):
+        RestartPoint(first.state, np.ones(20), "bad[0]", has_previous_action=False)
+
+
+def test_fresh_reset_has_no_previous_action(points):
     env = ActionCoupling(make(points, RestartSchedule(0.0, 1.0, 1.0)), beta=0.7)
     env.reset(seed=0)
     env.step(np.ones(20, np.float32))
     observation, info = env.reset()
-    assert info["segment"] == "reset"
+    assert info["segment"] == "reset" and not info[HAS_PREVIOUS_ACTION]
     np.testing.assert_array_equal(observation[PREVIOUS_ACTION], np.zeros(20, np.float32))
+    np.testing.assert_array_equal(observation[HAS_PREVIOUS_ACTION], [0.0])
+    mu = np.full(20, -0.5, np.float32)
+    np.testing.assert_array_equal(env.step(mu)[4]["executed_action"], mu)
 
 
 def test_the_episode_continues_after_other_segments(points):
@@ -139,7 +159,7 @@ def test_the_episode_continues_after_other_segments(points):
     env.reset()
     env.step(np.zeros(20))
     observation, info = env.reset()
-    assert info["segment"] == "episode" and not info["new_episode"]
+    assert info["segment"] == "episode" and not info["new_episode"] and info[HAS_PREVIOUS_ACTION]
     np.testing.assert_array_equal(observation, last_observation)
     np.testing.assert_array_equal(info[PREVIOUS_ACTION], np.full(20, 0.25))
     np.testing.assert_array_equal(read_state(env.unwrapped.model, env.unwrapped.data), state)
@@ -158,7 +178,7 @@ def test_state_dict_round_trip_continues_identically(points):
             out.append((observation, reward, info["segment"]))
             if terminated or truncated:
                 observation, info = env.reset()
-                out.append((observation, info["segment"], info[PREVIOUS_ACTION]))
+                out.append((observation, info["segment"], info[PREVIOUS_ACTION], info[HAS_PREVIOUS_ACTION]))
         return out
 
     first.reset(seed=4)
@@ -178,3 +198,5 @@ def test_bad_settings(points):
     bad = RestartPoint(points[0].state, np.zeros(3), "bad[0]")
     with pytest.raises(ValueError, match=re.escape("restart point bad[0] has a previous action of shape (3,)")):
         make([bad], NEVER)
+    with pytest.raises(TypeError, match="demonstration restarts need task, data, np_random, get_state, set_state"):
+        SegmentRestarts(gym.make("CartPole-v1").unwrapped, [], NEVER, 15, 250)

@@ -13,21 +13,18 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
 import dexterity  # noqa: E402, F401
-from dexterity.rl import preset, read_curves, rollout_policy, train  # noqa: E402
+from dexterity.rl import read_curves, rollout_policy, td3_preset, train  # noqa: E402
 from dexterity.rl.checkpoint import read_file  # noqa: E402
 
-PENSPIN_DEMOS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "scdm" / "penspin_demos"
 STEPS = 400
 # updates start after step 101 (an odd count, 99, at the checkpoint, so that the policy delay's phase
 # must be restored); evaluations at 0, 200, 400; a checkpoint at 200 and at the end
-CONFIG = preset("tiny", learning_starts=101, eval_every=200, checkpoint_every=200, segment_length=10)
+CONFIG = td3_preset("tiny", learning_starts=101, eval_every=200, checkpoint_every=200, segment_length=10)
 
 
 @pytest.fixture(scope="module")
-def demos() -> list[Path]:
-    if not PENSPIN_DEMOS.is_dir():
-        pytest.skip(f"the authors' PenSpin demonstrations are not at {PENSPIN_DEMOS}")
-    return [PENSPIN_DEMOS]
+def demos(scdm_data) -> list[Path]:
+    return [scdm_data / "penspin_demos"]
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +106,7 @@ def test_demo_restarts_need_demonstrations(tmp_path):
 
 
 def test_td3_only_runs_without_demonstrations(tmp_path):
-    config = preset("td3-only").with_overrides(**{k: getattr(CONFIG, k) for k in ("hidden_sizes", "batch_size")})
+    config = td3_preset("td3-only").with_overrides(**{k: getattr(CONFIG, k) for k in ("hidden_sizes", "batch_size")})
     config = config.with_overrides(learning_starts=50, eval_every=100, eval_episodes=1, checkpoint_every=100)
     result = train("PenSpin-v0", config, [], seed=0, out_dir=tmp_path, total_steps=100)
     assert [r.p_demo for r in result.curve] == [0.0, 0.0]

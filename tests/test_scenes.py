@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 import dexterity  # noqa: F401
-from dexterity.envs.scenes import BASE_AXES
 
 HAND_JOINTS = [
     "WRJ1",
@@ -37,6 +36,16 @@ HAND_JOINTS = [
     "THJ0",
 ]
 BASE = [f"base_{a}" for a in ("tx", "ty", "tz", "rx", "ry", "rz")]
+# the moving bases of the spec (../shared/spec/environments.md): actuator gain g and stiffness k
+# (force = g ctrl - k q), and the joint's damping (400 for the slides, 100 for the hinges)
+SPEC_BASE_AXES = {
+    "base_tx": (100, 500, 400),
+    "base_ty": (100, 500, 400),
+    "base_tz": (40, 500, 400),
+    "base_rx": (500, 700, 100),
+    "base_ry": (200, 1000, 100),
+    "base_rz": (200, 1000, 100),
+}
 
 
 def model_of(env_id):
@@ -81,24 +90,17 @@ def test_physics_options_and_native_ccd_off():
 def test_moving_base_joints_are_unlimited_with_the_original_actuators():
     model = model_of("EggCatchUnderarm-v0")
     for suffix in ("", "_2"):
-        for axis in BASE_AXES:
-            joint = model.joint(f"robot0:{axis.name}{suffix}")
+        for name, (gain, stiffness, damping) in SPEC_BASE_AXES.items():
+            joint = model.joint(f"robot0:{name}{suffix}")
+            kind = mujoco.mjtJoint.mjJNT_SLIDE if name.startswith("base_t") else mujoco.mjtJoint.mjJNT_HINGE
+            assert int(model.jnt_type[joint.id]) == int(kind)
             assert not model.jnt_limited[joint.id]
             np.testing.assert_array_equal(model.jnt_range[joint.id], [-1, 1])
-            assert model.dof_damping[joint.dofadr[0]] == axis.damping
-            actuator = model.actuator(f"robot0:A_{axis.name}{suffix}")
-            assert actuator.gainprm[0] == axis.gain
-            np.testing.assert_array_equal(actuator.biasprm[:3], [0, -axis.stiffness, 0])
+            assert model.dof_damping[joint.dofadr[0]] == damping
+            actuator = model.actuator(f"robot0:A_{name}{suffix}")
+            assert actuator.gainprm[0] == gain
+            np.testing.assert_array_equal(actuator.biasprm[:3], [0, -stiffness, 0])
             np.testing.assert_array_equal(actuator.ctrlrange, [-1, 1])
-    gains = {a.name: (a.gain, a.stiffness) for a in BASE_AXES}
-    assert gains == {
-        "base_tx": (100, 500),
-        "base_ty": (100, 500),
-        "base_tz": (40, 500),
-        "base_rx": (500, 700),
-        "base_ry": (200, 1000),
-        "base_rz": (200, 1000),
-    }
 
 
 def test_mount_poses_and_masses():

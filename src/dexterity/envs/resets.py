@@ -11,6 +11,7 @@ import numpy as np
 
 from dexterity.envs.families import OVERARM_BASE_TZ, OVERARM_HAND_2_RX
 from dexterity.envs.goals import random_rotation
+from dexterity.envs.names import hand_joint
 from dexterity.envs.rotations import quat_multiply
 from dexterity.envs.task import N_SUBSTEPS, SETTLE_STEPS, Task
 
@@ -45,9 +46,9 @@ def reset_overarm(task: Task, data: mujoco.MjData, rng: np.random.Generator) -> 
     """Overarm catch: a fixed throwing pose, no randomisation and no settling."""
     model = task.model
     mujoco.mj_resetData(model, data)
-    for suffix in ("", "_2"):
-        data.qpos[model.joint(f"robot0:base_tz{suffix}").qposadr[0]] = OVERARM_BASE_TZ
-    data.qpos[model.joint("robot0:base_rx_2").qposadr[0]] = OVERARM_HAND_2_RX
+    for hand in range(task.n_hands):
+        data.qpos[model.joint(hand_joint("base_tz", hand)).qposadr[0]] = OVERARM_BASE_TZ
+    data.qpos[model.joint(hand_joint("base_rx", 1)).qposadr[0]] = OVERARM_HAND_2_RX
     data.ctrl[:] = task.controls(np.zeros(task.action_size))
     mujoco.mj_forward(model, data)
 

@@ -19,10 +19,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from dexterity.envs import names
 from dexterity.envs.assets import hand_scene_file
-
-HAND_MOUNT = "robot0:hand mount"
-SECOND_HAND_SUFFIX = "_2"
+from dexterity.envs.names import HAND_MOUNT, OBJECT, ROLES, TARGET, hand_suffix
 
 Vec3 = tuple[float, float, float]
 
@@ -103,15 +102,6 @@ OBJECT_SHAPES: dict[str, ObjectShape] = {
 OBJECTS = tuple(OBJECT_SHAPES)
 
 
-def object_suffix(index: int) -> str:
-    """Name suffix of the ``index``-th object and its target (``object``, ``object_2``)."""
-    return "" if index == 0 else f"_{index + 1}"
-
-
-def hand_suffix(index: int) -> str:
-    return "" if index == 0 else SECOND_HAND_SUFFIX
-
-
 @contextlib.contextmanager
 def _quiet_empty_prefix_warning() -> Iterator[None]:
     """Attaching with an empty prefix is intended here: the original names are kept."""
@@ -128,15 +118,16 @@ def _quiet_empty_prefix_warning() -> Iterator[None]:
         mujoco.set_mju_user_warning(previous)
 
 
-def _add_moving_base(mount: mujoco.MjsBody, suffix: str) -> None:
+def _add_moving_base(mount: mujoco.MjsBody) -> None:
     """Six unlimited joints on the mount body, in the original's order (tx, ty, tz, rx, ry, rz).
 
     Ranges are declared but not enforced, as in MuJoCo 2.0, where ``limited`` defaulted to false;
-    ``autolimits`` would otherwise turn the declared range into a limit.
+    ``autolimits`` would otherwise turn the declared range into a limit. The joints get the first
+    hand's names; the second hand's get its suffix when its template is attached.
     """
     for axis in BASE_AXES:
         mount.add_joint(
-            name=f"robot0:{axis.name}{suffix}",
+            name=names.hand_joint(axis.name),
             type=mujoco.mjtJoint.mjJNT_SLIDE if axis.kind == "slide" else mujoco.mjtJoint.mjJNT_HINGE,
             axis=axis.axis,
             damping=[axis.damping, 0.0, 0.0],
@@ -145,11 +136,11 @@ def _add_moving_base(mount: mujoco.MjsBody, suffix: str) -> None:
         )
 
 
-def _add_base_actuators(spec: mujoco.MjSpec, suffix: str) -> None:
+def _add_base_actuators(spec: mujoco.MjSpec, hand: int) -> None:
     for axis in BASE_AXES:
         actuator = spec.add_actuator(
-            name=f"robot0:A_{axis.name}{suffix}",
-            target=f"robot0:{axis.name}{suffix}",
+            name=names.hand_actuator(axis.name, hand),
+            target=names.hand_joint(axis.name, hand),
             trntype=mujoco.mjtTrn.mjTRN_JOINT,
         )
         # set one by one: array fields passed to the constructor corrupt memory in mujoco 4.0.1
@@ -162,32 +153,33 @@ def _add_base_actuators(spec: mujoco.MjSpec, suffix: str) -> None:
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE
 
 
-def _add_object(spec: mujoco.MjSpec, shape: ObjectShape, role: str, suffix: str, pos: Vec3) -> None:
-    """The object (``role="object"``) or its goal marker (``"target"``): a free body.
+def _add_object(spec: mujoco.MjSpec, shape: ObjectShape, role: str, index: int, pos: Vec3) -> None:
+    """The ``index``-th object (``role=OBJECT``) or its goal marker (``TARGET``): a free body.
 
     The marker copies the object's shape without contacts (group 2, half transparent) and is
     moved to the goal only for rendering, as in the original.
     """
-    is_target = role == "target"
-    body = spec.worldbody.add_body(name=f"{role}{suffix}")
+    is_target = role == TARGET
+    body = spec.worldbody.add_body(name=names.body(role, index))
     _place(body, pos, shape.start_euler)
-    geom = body.add_geom(name=f"{role}{suffix}", type=shape.geom_type, size=list(shape.size))
-    geom.material = f"material:{role}"
+    geom = body.add_geom(name=names.body(role, index), type=shape.geom_type, size=list(shape.size))
+    geom.material = names.material(role)
     geom.condim = 4
     if is_target:
         geom.group, geom.contype, geom.conaffinity = 2, 0, 0
     elif shape.density is not None:
         geom.density = shape.density
     if shape.hidden_size is not None and not is_target:
-        hidden = body.add_geom(name=f"{role}_hidden{suffix}", type=shape.geom_type, size=list(shape.hidden_size))
-        hidden.material = "material:hidden"
+        hidden = body.add_geom(name=names.hidden_geom(role, index), type=shape.geom_type, size=list(shape.hidden_size))
+        hidden.material = names.material(names.HIDDEN)
         hidden.condim, hidden.contype, hidden.conaffinity, hidden.mass = 4, 0, 0, 0.0
     alpha = 0.5 if is_target else 1.0
-    body.add_site(name=f"{role}:center{suffix}", size=[0.01, 0.01, 0.01], rgba=[1, 0, 0, 0])
+    body.add_site(name=names.site(role, "center", index), size=[0.01, 0.01, 0.01], rgba=[1, 0, 0, 0])
     if shape.end_sites is not None:
         for end, z, rgba in (("top", 1.0, [1, 0, 0, alpha]), ("bottom", -1.0, [0, 1, 0, alpha])):
-            body.add_site(name=f"{role}:{end}{suffix}", pos=[0, 0, z * shape.end_sites], size=[0.0081] * 3, rgba=rgba)
-    joint = body.add_freejoint(name=f"{role}:joint{suffix}")
+            site_pos = [0, 0, z * shape.end_sites]
+            body.add_site(name=names.site(role, end, index), pos=site_pos, size=[0.0081] * 3, rgba=rgba)
+    joint = body.add_freejoint(name=names.free_joint(role, index))
     joint.damping = [0.01, 0.0, 0.0]  # (linear, quadratic, cubic) in mujoco 4
 
 
@@ -211,11 +203,11 @@ def _compose(layout: SceneLayout, object_name: str) -> mujoco.MjModel:
         return spec.compile()
 
     if layout.floor_z is not None:
-        floor = spec.geom("floor0")
+        floor = spec.geom(names.FLOOR_GEOM)
         floor.pos = np.array([floor.pos[0], floor.pos[1], layout.floor_z])
 
-    spec.delete(spec.body("object"))
-    spec.delete(spec.body("target"))
+    spec.delete(spec.body(OBJECT))
+    spec.delete(spec.body(TARGET))
 
     # hand 2 comes from a second copy of the file; it is finished there before it is attached,
     # since elements added to an attached body are freed twice by mujoco 4.0.1
@@ -226,19 +218,19 @@ def _compose(layout: SceneLayout, object_name: str) -> mujoco.MjModel:
             mount = owner.body(HAND_MOUNT)
             _place(mount, mount_pose.pos, mount_pose.euler)
             if layout.moving_bases:
-                _add_moving_base(mount, hand_suffix(index) if index == 0 else "")
+                _add_moving_base(mount)
             if index > 0:
                 spec.worldbody.add_frame().attach_body(mount, "", hand_suffix(index))
 
     shape = OBJECT_SHAPES[object_name]
     for index, start in enumerate(layout.object_starts):
-        for role in ("object", "target"):
-            _add_object(spec, shape, role, object_suffix(index), start)
+        for role in ROLES:
+            _add_object(spec, shape, role, index, start)
 
     if layout.moving_bases:
         # action layout of the original: [40:46] hand 2's base, then [46:52] hand 1's base
         for index in reversed(range(len(layout.hands))):
-            _add_base_actuators(spec, hand_suffix(index))
+            _add_base_actuators(spec, index)
     # compiled here, while the template whose elements the spec refers to is alive
     return spec.compile()
 

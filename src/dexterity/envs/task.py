@@ -14,8 +14,9 @@ import numpy as np
 
 from dexterity.envs.actions import ControlMap
 from dexterity.envs.families import FAMILIES, Family
+from dexterity.envs.names import HAND_PREFIX, OBJECT, TARGET, free_joint, hand_suffix, site
 from dexterity.envs.rewards import REWARD_TYPES, PoseReward, pen_spin_reward
-from dexterity.envs.scenes import OBJECTS, build_model, hand_suffix, object_suffix
+from dexterity.envs.scenes import OBJECTS, build_model
 
 N_SUBSTEPS = 20  # physics steps per environment step (dt = 0.04 s)
 SETTLE_STEPS = 10
@@ -67,7 +68,7 @@ def _joint_addresses(model: mujoco.MjModel, names: list[str]) -> tuple[np.ndarra
 
 def _hand_joints(model: mujoco.MjModel, hand: int, n_hands: int) -> list[str]:
     names = [model.joint(i).name for i in range(model.njnt)]
-    robot = [n for n in names if n.startswith("robot")]
+    robot = [n for n in names if n.startswith(HAND_PREFIX)]
     if n_hands == 1:
         return robot
     second = [n for n in robot if n.endswith(hand_suffix(1))]
@@ -98,11 +99,9 @@ class Task:
             *(_joint_addresses(model, _hand_joints(model, h, self.n_hands)) for h in range(self.n_hands))
         )
         self.object_qpos, self.object_qvel = zip(
-            *(_joint_addresses(model, [f"object:joint{object_suffix(k)}"]) for k in range(self.n_objects))
+            *(_joint_addresses(model, [free_joint(OBJECT, k)]) for k in range(self.n_objects))
         )
-        self.target_qpos = tuple(
-            _joint_addresses(model, [f"target:joint{object_suffix(k)}"])[0] for k in range(self.n_objects)
-        )
+        self.target_qpos = tuple(_joint_addresses(model, [free_joint(TARGET, k)])[0] for k in range(self.n_objects))
         self._achieved_index = np.concatenate(self.object_qpos)
         self.goal_size = 7 * self.n_objects if family.has_goal else 0
         self._observation_index = self._build_observation_index()
@@ -113,8 +112,8 @@ class Task:
                 self.spec.reward_type, family.pos_weight, family.reward_scale, floor_z=family.floor_z_dropped
             )
         else:
-            self.pen_top = model.site("object:top").id
-            self.pen_bottom = model.site("object:bottom").id
+            self.pen_top = model.site(site(OBJECT, "top")).id
+            self.pen_bottom = model.site(site(OBJECT, "bottom")).id
             self.pen_spin_dof = int(self.object_qvel[0][PEN_SPIN_AXIS])
 
     @classmethod

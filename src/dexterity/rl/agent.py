@@ -6,7 +6,8 @@ What the replay buffer stores, and why the critic still sees executed actions:
   action, and the observation ``{"observation": o_t, "previous_action": a_{t-1}}``; the next
   observation holds ``a_t`` itself.
 - :class:`CoupledCritic` turns every ``mu`` it is given into the executed action
-  ``a = beta mu + (1 - beta) a_prev``, with ``a_prev`` taken from the same observation, and its
+  ``a = beta mu + (1 - beta) a_prev``, with ``a_prev`` taken from the same observation (``a = mu``
+  where the observation says there is no previous action: an episode's first step), and its
   networks read ``(o, a_prev, a)``, as the spec requires. For stored transitions this is
   exactly the action the simulator received (:mod:`dexterity.rl.coupling`).
 - SB3's unchanged TD3 update then does the rest consistently: the target action is the target
@@ -22,13 +23,13 @@ are uniform ``mu``, coupled, in both.
 
 The replay buffer keeps full next observations (``optimize_memory_usage=False``) and separate
 timeout flags, so a truncated segment bootstraps from its own successor, never from the state
-the next segment jumped to (:mod:`dexterity.rl.segments`).
+the next segment jumped to (:mod:`dexterity.rl.restart_segments`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -42,11 +43,12 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from stable_baselines3.td3.policies import TD3Policy
 
+from dexterity.coupling import couple
 from dexterity.rl.config import TD3DemoConfig
-from dexterity.rl.coupling import OBSERVATION, PREVIOUS_ACTION, ActionCoupling, couple
+from dexterity.rl.coupling import OBSERVATION, PREVIOUS_ACTION, ActionCoupling, observed_has_previous
 from dexterity.rl.normaliser import ObservationNormaliser, UpdateNormaliser
-from dexterity.rl.restarts import RestartPoint
-from dexterity.rl.segments import RestartSchedule, SegmentRestarts
+from dexterity.rl.restart_points import RestartPoint
+from dexterity.rl.restart_segments import RestartSchedule, SegmentRestarts
 
 
 class CoupledInput(BaseFeaturesExtractor):
@@ -68,11 +70,15 @@ class CoupledCritic(ContinuousCritic):
         super().__init__(*args, **kwargs)
         self.beta = beta
 
+    def executed(self, obs: dict[str, torch.Tensor], mu: torch.Tensor) -> torch.Tensor:
+        """The action the environment executes for ``mu`` in the observed states."""
+        return couple(mu, obs[PREVIOUS_ACTION], observed_has_previous(obs), self.beta)
+
     def forward(self, obs: dict[str, torch.Tensor], actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        return super().forward(obs, couple(actions, obs[PREVIOUS_ACTION], self.beta))
+        return super().forward(obs, self.executed(obs, actions))
 
     def q1_forward(self, obs: dict[str, torch.Tensor], actions: torch.Tensor) -> torch.Tensor:
-        return super().q1_forward(obs, couple(actions, obs[PREVIOUS_ACTION], self.beta))
+        return super().q1_forward(obs, self.executed(obs, actions))
 
 
 class CoupledTD3Policy(TD3Policy):
@@ -133,7 +139,11 @@ def make_policy(observation_space: spaces.Dict, action_space: spaces.Box, config
 
 
 def make_training_env(env_id: str, config: TD3DemoConfig, points: Sequence[RestartPoint]) -> ActionCoupling:
-    """``ActionCoupling(SegmentRestarts(raw env))``: the environment data is collected in."""
+    """``ActionCoupling(SegmentRestarts(raw env))``: the environment data is collected in.
+
+    Code that needs one of the two finds it by type (:func:`find_wrapper`), so that more
+    wrappers (a recorder, a monitor) may be added around or between them.
+    """
     env = gym.make(env_id)
     episode_steps = env.spec.max_episode_steps if env.spec and env.spec.max_episode_steps else None
     if episode_steps is None:
@@ -177,6 +187,22 @@ def make_agent(env: gym.Env, config: TD3DemoConfig) -> TD3:
     )
 
 
-def training_env(model: TD3) -> ActionCoupling:
-    """The single environment inside a model made by :func:`make_agent`."""
-    return model.get_env().venv.envs[0]
+def training_env(model: TD3) -> gym.Env:
+    """The single Gymnasium environment inside a model made by :func:`make_agent`, as it was given.
+
+    Find the wrappers in it with :func:`find_wrapper`: other wrappers may sit between them.
+    """
+    return model.get_env().unwrapped.envs[0]
+
+
+WrapperT = TypeVar("WrapperT", bound=gym.Wrapper)
+
+
+def find_wrapper(env: gym.Env, kind: type[WrapperT]) -> WrapperT:
+    """The outermost ``kind`` in ``env``'s wrapper chain (``env`` itself included)."""
+    current = env
+    while isinstance(current, gym.Wrapper):
+        if isinstance(current, kind):
+            return current
+        current = current.env
+    raise LookupError(f"no {kind.__name__} in the wrapper chain of {env}")

@@ -6,7 +6,9 @@ the filled part of the replay buffer, the environment (simulator state, the epis
 segment counters, the segment and reset generators), the process-wide generators (Python,
 NumPy, torch) and the action space's, plus the run's metadata (configuration, seed, restart
 points' digest, learning curve, throughput). Restoring it into a freshly built model continues
-the run bit for bit.
+the run bit for bit. What is read from SB3 beyond its public API is read in
+:mod:`dexterity.rl.sb3_state`; the two wrappers are found by type in the environment's wrapper
+chain (:func:`dexterity.rl.agent.find_wrapper`).
 
 Files are written atomically and contain only tensors and plain Python values: they load with
 ``torch.load(weights_only=True)``, which never runs code from the file.
@@ -22,16 +24,24 @@ from typing import Any
 import numpy as np
 import torch
 from stable_baselines3 import TD3
-from stable_baselines3.common.buffers import DictReplayBuffer
 
 from dexterity.files import atomic_write
-from dexterity.rl.agent import training_env
+from dexterity.rl.agent import find_wrapper, training_env
+from dexterity.rl.coupling import ActionCoupling
+from dexterity.rl.restart_segments import SegmentRestarts
+from dexterity.rl.sb3_state import load_loop_state, load_replay_state, loop_state, replay_state
 from dexterity.rl.seeding import random_state, set_random_state
 
 CHECKPOINT_FORMAT = "dexterity-td3-checkpoint"
 POLICY_FORMAT = "dexterity-td3-policy"
-FORMAT_VERSION = 1
-_BUFFER_ARRAYS = ("actions", "rewards", "dones", "timeouts")
+# version 2: an episode's first action is uncoupled and observed as such ("has_previous_action");
+# a version 1 run collected its data under the old rule and cannot continue under the new one.
+# A policy file holds only the policy, whose networks did not change, and stays at version 1.
+FORMAT_VERSIONS = {CHECKPOINT_FORMAT: 2, POLICY_FORMAT: 1}
+OLD_VERSIONS = {
+    (CHECKPOINT_FORMAT, 1): " (written before an episode's first action was uncoupled; the run's policy.pt still rolls"
+    " out, and continuing it means training again into another out_dir)"
+}
 
 
 def _map_leaves(tree: Any, leaf: Callable[[Any], Any]) -> Any:
@@ -54,43 +64,15 @@ def _numpy_leaf(value: Any) -> Any:
     return value.numpy() if isinstance(value, torch.Tensor) else value
 
 
-def _replay_state(buffer: DictReplayBuffer) -> dict[str, Any]:
-    filled = buffer.buffer_size if buffer.full else buffer.pos
-    return {
-        "capacity": buffer.buffer_size,
-        "pos": buffer.pos,
-        "full": buffer.full,
-        "observations": {key: value[:filled] for key, value in buffer.observations.items()},
-        "next_observations": {key: value[:filled] for key, value in buffer.next_observations.items()},
-        **{name: getattr(buffer, name)[:filled] for name in _BUFFER_ARRAYS},
-    }
-
-
-def _load_replay_state(buffer: DictReplayBuffer, state: dict[str, Any]) -> None:
-    if state["capacity"] != buffer.buffer_size:
-        raise ValueError(
-            f"checkpoint replay buffer holds {state['capacity']} transitions, this one {buffer.buffer_size}"
-        )
-    for field in ("observations", "next_observations"):
-        for key, value in state[field].items():
-            getattr(buffer, field)[key][: len(value)] = value
-    for name in _BUFFER_ARRAYS:
-        getattr(buffer, name)[: len(state[name])] = state[name]
-    buffer.pos, buffer.full = int(state["pos"]), bool(state["full"])
-
-
 def _run_state(model: TD3) -> dict[str, Any]:
     env = training_env(model)
     return {
-        "algorithm": {
-            "num_timesteps": model.num_timesteps,
-            "n_updates": model._n_updates,
-            "episode_num": model._episode_num,
-            "last_obs": {key: value.copy() for key, value in model._last_obs.items()},
-            "last_episode_starts": np.array(model._last_episode_starts),
+        "algorithm": loop_state(model),
+        "replay": replay_state(model.replay_buffer),
+        "env": {
+            "coupling": find_wrapper(env, ActionCoupling).state_dict(),
+            "segments": find_wrapper(env, SegmentRestarts).state_dict(),
         },
-        "replay": _replay_state(model.replay_buffer),
-        "env": {"coupling": env.state_dict(), "segments": env.env.state_dict()},
         "random": random_state(model),
     }
 
@@ -98,7 +80,7 @@ def _run_state(model: TD3) -> dict[str, Any]:
 def save_checkpoint(path: str | os.PathLike, model: TD3, meta: dict[str, Any]) -> Path:
     payload = {
         "format": CHECKPOINT_FORMAT,
-        "version": FORMAT_VERSION,
+        "version": FORMAT_VERSIONS[CHECKPOINT_FORMAT],
         "meta": meta,
         "policy": model.policy.state_dict(),
         "actor_optimizer": model.actor.optimizer.state_dict(),
@@ -110,7 +92,12 @@ def save_checkpoint(path: str | os.PathLike, model: TD3, meta: dict[str, Any]) -
 
 def save_policy(path: str | os.PathLike, model: TD3, meta: dict[str, Any]) -> Path:
     """Only what a rollout needs: the policy's state dict and the run's metadata."""
-    payload = {"format": POLICY_FORMAT, "version": FORMAT_VERSION, "meta": meta, "policy": model.policy.state_dict()}
+    payload = {
+        "format": POLICY_FORMAT,
+        "version": FORMAT_VERSIONS[POLICY_FORMAT],
+        "meta": meta,
+        "policy": model.policy.state_dict(),
+    }
     return atomic_write(path, lambda handle: torch.save(payload, handle))
 
 
@@ -126,8 +113,10 @@ def read_file(path: str | os.PathLike, formats: tuple[str, ...] = (CHECKPOINT_FO
     kind = payload.get("format") if isinstance(payload, dict) else None
     if kind not in formats:
         raise ValueError(f"{path}: not a {' or '.join(formats)} file (format {kind!r})")
-    if payload.get("version") != FORMAT_VERSION:
-        raise ValueError(f"{path}: format version {payload.get('version')}; this dexterity reads {FORMAT_VERSION}")
+    version = payload.get("version")
+    if version != FORMAT_VERSIONS[kind]:
+        why = OLD_VERSIONS.get((kind, version), "")
+        raise ValueError(f"{path}: {kind} version {version}; this dexterity reads version {FORMAT_VERSIONS[kind]}{why}")
     return payload
 
 
@@ -137,14 +126,9 @@ def restore_checkpoint(model: TD3, payload: dict[str, Any]) -> None:
     model.actor.optimizer.load_state_dict(payload["actor_optimizer"])
     model.critic.optimizer.load_state_dict(payload["critic_optimizer"])
     run = _map_leaves(payload["run"], _numpy_leaf)
-    algorithm = run["algorithm"]
-    model.num_timesteps = int(algorithm["num_timesteps"])
-    model._n_updates = int(algorithm["n_updates"])
-    model._episode_num = int(algorithm["episode_num"])
-    model._last_obs = {key: value.copy() for key, value in algorithm["last_obs"].items()}
-    model._last_episode_starts = algorithm["last_episode_starts"].copy()
-    _load_replay_state(model.replay_buffer, run["replay"])
+    load_loop_state(model, run["algorithm"])
+    load_replay_state(model.replay_buffer, run["replay"])
     env = training_env(model)
-    env.load_state_dict(run["env"]["coupling"])
-    env.env.load_state_dict(run["env"]["segments"])
+    find_wrapper(env, ActionCoupling).load_state_dict(run["env"]["coupling"])
+    find_wrapper(env, SegmentRestarts).load_state_dict(run["env"]["segments"])
     set_random_state(model, run["random"])

@@ -11,6 +11,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from dexterity.coupling import check_beta
+
 DECAY_MODES = ("segment", "step")
 
 
@@ -71,8 +73,10 @@ class TD3DemoConfig:
         problems = []
         if not self.hidden_sizes or min(self.hidden_sizes) < 1:
             problems.append(f"hidden_sizes must be one or more positive widths, got {self.hidden_sizes}")
-        if not 0.0 < self.beta <= 1.0:
-            problems.append(f"beta must lie in (0, 1] (1.0 turns coupling off), got {self.beta}")
+        try:
+            check_beta(self.beta)
+        except ValueError as error:
+            problems.append(str(error))
         for name in ("p_demo", "p_reset"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 problems.append(f"{name} must lie in [0, 1], got {getattr(self, name)}")
@@ -158,8 +162,11 @@ PRESETS: dict[str, TD3DemoConfig] = {
 }
 
 
-def preset(name: str, **overrides: Any) -> TD3DemoConfig:
-    """A named configuration, optionally with some fields changed (the name stays unless overridden)."""
+def td3_preset(name: str, **overrides: Any) -> TD3DemoConfig:
+    """A TD3 configuration of :data:`PRESETS`, optionally with some fields changed (the name stays unless overridden).
+
+    Named ``td3_preset`` beside the planner's :func:`dexterity.planning.config.preset`.
+    """
     try:
         base = PRESETS[name]
     except KeyError:

@@ -3,7 +3,7 @@
 A run's randomness comes from: torch (network initialisation, target policy noise), NumPy's
 global generator (SB3's exploration noise and replay sampling), the action space (SB3's random
 warm-up actions), the segment draws and the environment's resets (both inside
-:class:`~dexterity.rl.segments.SegmentRestarts`, saved with it) and the evaluation resets.
+:class:`~dexterity.rl.restart_segments.SegmentRestarts`, saved with it) and the evaluation resets.
 SB3 would seed the action space and the environment with the same number, which gives two
 identical PCG64 streams; here each consumer gets a child of one ``SeedSequence`` instead.
 """

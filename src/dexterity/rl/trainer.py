@@ -4,7 +4,7 @@ A run lives in one folder:
 
 =============== ==============================================================================
 checkpoint.pt   everything to continue the run (:mod:`dexterity.rl.checkpoint`)
-policy.pt       the policy alone, for :func:`dexterity.rl.rollout.rollout_policy`
+policy.pt       the policy alone, for :func:`dexterity.rl.policy_rollout.rollout_policy`
 curve.csv       one row per evaluation (:class:`dexterity.rl.curves.EvalRecord`)
 curve.png       the curve, as the paper's Figure 5
 summary.json    configuration, versions, machine, throughput, and the time the paper's protocol
@@ -34,12 +34,14 @@ import torch
 
 from dexterity.files import atomic_write_json
 from dexterity.provenance import library_versions, machine
-from dexterity.rl.agent import make_agent, make_training_env, training_env
+from dexterity.rl.agent import find_wrapper, make_agent, make_training_env, training_env
 from dexterity.rl.checkpoint import CHECKPOINT_FORMAT, read_file, restore_checkpoint, save_checkpoint, save_policy
 from dexterity.rl.config import PRESETS, TD3DemoConfig
 from dexterity.rl.curves import EvalRecord, plot_curves, write_curves
-from dexterity.rl.evaluation import evaluate
-from dexterity.rl.restarts import RestartPoint, load_restart_points, points_digest
+from dexterity.rl.policy_evaluation import evaluate
+from dexterity.rl.restart_points import RestartPoint, load_restart_points, points_digest
+from dexterity.rl.restart_segments import SegmentRestarts
+from dexterity.rl.sb3_state import gradient_updates
 from dexterity.rl.seeding import run_seeds, seed_model, seed_process
 from dexterity.rl.throughput import Throughput
 
@@ -149,9 +151,9 @@ class _Run:
             stop = min(total, _next_multiple(now, config.eval_every), _next_multiple(now, config.checkpoint_every))
             if now < config.learning_starts:
                 stop = min(stop, config.learning_starts)
-            started, updates = time.perf_counter(), model._n_updates
+            started, updates = time.perf_counter(), gradient_updates(model)
             model.learn(stop - now, reset_num_timesteps=False, log_interval=None)
-            self.throughput.add_training(stop - now, model._n_updates - updates, time.perf_counter() - started)
+            self.throughput.add_training(stop - now, gradient_updates(model) - updates, time.perf_counter() - started)
             if stop % config.eval_every == 0 or stop == total:
                 self._evaluate()
             if stop % config.checkpoint_every == 0 or stop == total:
@@ -163,7 +165,7 @@ class _Run:
             self.model.policy, self.env_id, self.config.beta, self.config.eval_episodes, self.seeds.evaluation
         )
         self.throughput.add_evaluation(self.config.eval_episodes * self.episode_steps, time.perf_counter() - started)
-        p_demo, p_reset = training_env(self.model).env.probabilities()
+        p_demo, p_reset = find_wrapper(training_env(self.model), SegmentRestarts).probabilities()
         row = EvalRecord(
             step=self.model.num_timesteps,
             seed=self.seed,

@@ -3,8 +3,9 @@
 Data comes in segments of ``segment_length`` steps. At each segment start one kind is drawn:
 
 - ``"demo"`` with probability ``p_demo``: the simulator is loaded to a restart point drawn
-  uniformly from all states of all demonstrations, with that state's previous action;
-- ``"reset"`` with probability ``p_reset``: a fresh reset, previous action zero;
+  uniformly from all states of all demonstrations, with that state's previous action (none at a
+  demonstration's first state);
+- ``"reset"`` with probability ``p_reset``: a fresh reset, no previous action;
 - ``"episode"`` otherwise: the ongoing episode continues where its last segment left it (its
   simulator state and previous action are kept aside while other segments run), or a new one
   starts if none is ongoing. Episodes last the environment's time limit (250 steps for PenSpin)
@@ -27,22 +28,25 @@ serves all segment kinds and the episode is set aside as a snapshot, which resto
 instead of its current one, a slip this does not copy.)
 
 The wrapper sits on the raw environment (no ``TimeLimit``: it counts the episode itself) and
-below :class:`~dexterity.rl.coupling.ActionCoupling`, to which it hands the previous action
-through the reset info; it therefore sees, and remembers, executed actions.
+below :class:`~dexterity.rl.coupling.ActionCoupling`, to which it hands the previous action, and
+whether there is one, through the reset info; it therefore sees, and remembers, executed actions.
+What it needs of the raw environment is :class:`Restartable`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
+from dexterity.envs.task import Task
 from dexterity.rl.config import DECAY_MODES
-from dexterity.rl.coupling import PREVIOUS_ACTION
-from dexterity.rl.restarts import RestartPoint
+from dexterity.rl.coupling import HAS_PREVIOUS_ACTION, PREVIOUS_ACTION
+from dexterity.rl.restart_points import RestartPoint
 from dexterity.sim.state import Snapshot
 
 SEGMENT_STREAM = 0x5E6  # spawn key of the segment draws' stream: independent of the reset noise
@@ -82,20 +86,40 @@ class RestartSchedule:
         return "episode"
 
 
+@runtime_checkable
+class Restartable(Protocol):
+    """What :class:`SegmentRestarts` uses of the raw environment (:class:`dexterity.envs.HandEnv` has it).
+
+    ``get_state``/``set_state`` move the simulator to a snapshot; after ``set_state`` no step has
+    produced an observation, so the segment's first one is read off the state with ``task``'s
+    ``observation(qpos, qvel)`` on ``data``; ``np_random`` is saved with the wrapper's state.
+    """
+
+    task: Task
+    data: mujoco.MjData
+    np_random: np.random.Generator
+
+    def get_state(self) -> Snapshot: ...
+
+    def set_state(self, snapshot: Snapshot) -> None: ...
+
+
 @dataclass
 class _Episode:
     """The ongoing episode, kept aside while other segments use the simulator."""
 
     snapshot: Snapshot
     previous_action: np.ndarray
+    has_previous_action: bool
     elapsed: int
 
 
 class SegmentRestarts(gym.Wrapper):
-    """Segments with demonstration and reset restarts around an environment with ``get_state``/``set_state``.
+    """Segments with demonstration and reset restarts around an environment that is :class:`Restartable`.
 
     ``reset()`` starts the next segment; its info holds ``"segment"`` (the kind),
-    ``"previous_action"``, ``"new_episode"`` and, for demo segments, ``"restart_index"``. The first
+    ``"previous_action"``, ``"has_previous_action"``, ``"new_episode"`` and, for demo segments,
+    ``"restart_index"``. The first
     ``reset(seed=...)`` seeds both the segment draws and the environment's resets, from
     independent streams. Every step's info holds ``"segment"`` and ``"episode_step"`` (0 outside
     episode segments).
@@ -117,6 +141,12 @@ class SegmentRestarts(gym.Wrapper):
         if schedule.p_demo > 0 and not points:
             raise ValueError(f"p_demo is {schedule.p_demo} but there are no restart points; pass demonstrations")
         base = env.unwrapped
+        if not isinstance(base, Restartable):
+            needed = ("task", "data", "np_random", "get_state", "set_state")
+            missing = ", ".join(name for name in needed if not hasattr(base, name))
+            raise TypeError(
+                f"demonstration restarts need {', '.join(needed)} of the environment; {base} lacks {missing}"
+            )
         size = base.action_space.shape[0]
         for point in points:
             if point.previous_action.shape != (size,):
@@ -138,6 +168,7 @@ class SegmentRestarts(gym.Wrapper):
         self._episode_over = True
         self._episode: _Episode | None = None
         self._previous = np.zeros(size)
+        self._has_previous = False
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -149,34 +180,37 @@ class SegmentRestarts(gym.Wrapper):
         elif self._rng is None:
             self._rng = np.random.default_rng()
         if self._kind == "episode" and not self._episode_over:
-            self._episode = _Episode(base.get_state(), self._previous.copy(), self._elapsed)
+            self._episode = _Episode(base.get_state(), self._previous.copy(), self._has_previous, self._elapsed)
         kind = self.schedule.kind(float(self._rng.random()), self._segments, self._steps)
         info: dict[str, Any] = {"segment": kind, "new_episode": False}
         if kind == "demo":
             index = int(self._rng.integers(len(self.points)))
             point = self.points[index]
             base.set_state(Snapshot(point.state, np.zeros(0), 0))
-            self._previous = point.previous_action.copy()
+            self._previous, self._has_previous = point.previous_action.copy(), point.has_previous_action
             info["restart_index"] = index
         elif kind == "reset":
             base.reset()
-            self._previous = np.zeros(self._size)
+            self._previous, self._has_previous = np.zeros(self._size), False
         elif self._episode is None:
             base.reset()
-            self._previous, self._elapsed, self._episode_over = np.zeros(self._size), 0, False
+            self._previous, self._has_previous = np.zeros(self._size), False
+            self._elapsed, self._episode_over = 0, False
             info["new_episode"] = True
         else:
-            base.set_state(self._episode.snapshot)
-            self._previous, self._elapsed = self._episode.previous_action.copy(), self._episode.elapsed
-            self._episode, self._episode_over = None, False
+            episode = self._episode
+            base.set_state(episode.snapshot)
+            self._previous, self._has_previous = episode.previous_action.copy(), episode.has_previous_action
+            self._elapsed, self._episode, self._episode_over = episode.elapsed, None, False
         self._kind, self._segment_step = kind, 0
         self._segments += 1
         info[PREVIOUS_ACTION] = self._previous.copy()
+        info[HAS_PREVIOUS_ACTION] = self._has_previous
         return self._observation(), info
 
     def step(self, action: np.ndarray):
         observation, reward, terminated, truncated, info = self.env.step(action)
-        self._previous = np.array(action, dtype=np.float64)
+        self._previous, self._has_previous = np.array(action, dtype=np.float64), True
         self._steps += 1
         self._segment_step += 1
         unstable = bool(info.get("unstable", False))
@@ -209,6 +243,7 @@ class SegmentRestarts(gym.Wrapper):
             "kind": self._kind,
             "episode_over": self._episode_over,
             "previous_action": self._previous.copy(),
+            "has_previous_action": self._has_previous,
             "sim": {"state": snapshot.state.copy(), "step": snapshot.step},
             "episode": None
             if episode is None
@@ -216,6 +251,7 @@ class SegmentRestarts(gym.Wrapper):
                 "state": episode.snapshot.state.copy(),
                 "step": episode.snapshot.step,
                 "previous_action": episode.previous_action.copy(),
+                "has_previous_action": episode.has_previous_action,
                 "elapsed": episode.elapsed,
             },
         }
@@ -229,6 +265,7 @@ class SegmentRestarts(gym.Wrapper):
         self._kind = str(state["kind"])
         self._episode_over = bool(state["episode_over"])
         self._previous = np.array(state["previous_action"], dtype=np.float64)
+        self._has_previous = bool(state["has_previous_action"])
         base.set_state(Snapshot(state["sim"]["state"], np.zeros(0), state["sim"]["step"]))
         episode = state["episode"]
         self._episode = (
@@ -237,6 +274,7 @@ class SegmentRestarts(gym.Wrapper):
             else _Episode(
                 Snapshot(episode["state"], np.zeros(0), episode["step"]),
                 np.array(episode["previous_action"], dtype=np.float64),
+                bool(episode["has_previous_action"]),
                 int(episode["elapsed"]),
             )
         )

@@ -3,10 +3,10 @@
 Two sources are read:
 
 - this project's demonstration files (:mod:`dexterity.data.demonstration`): ``initial_state``
-  (previous action zero) and the state after every action (previous action: that action);
+  (no previous action) and the state after every action (previous action: that action);
 - the SCDM authors' converted trajectories (``shared/data/scdm``, keys ``time``, ``qpos``,
   ``qvel``, ``actions``), through :func:`dexterity.data.convert.convert_scdm`: state t is rebuilt
-  on our model from its time, qpos and qvel, its previous action is ``actions[t-1]`` (zero at
+  on our model from its time, qpos and qvel, its previous action is ``actions[t-1]`` (none at
   t = 0). Their states are exact reset points; their actions do not replay open loop on current
   MuJoCo, and are used only as the previous action that coupling needs.
 
@@ -42,15 +42,24 @@ SCDM_KEYS = ("time", "qpos", "qvel", "actions")
 
 @dataclass(frozen=True, eq=False)
 class RestartPoint:
-    """An ``mjSTATE_INTEGRATION`` vector and the action executed just before it; ``origin``: file[index]."""
+    """An ``mjSTATE_INTEGRATION`` vector and the action executed just before it; ``origin``: file[index].
+
+    A demonstration's first state has no previous action (``has_previous_action=False``, the
+    previous action zeros, as the spec stores it): a segment that starts there executes its first
+    action uncoupled, as an episode's first step does.
+    """
 
     state: np.ndarray
     previous_action: np.ndarray
     origin: str
+    has_previous_action: bool = True
 
     def __post_init__(self) -> None:
         for name in ("state", "previous_action"):
             object.__setattr__(self, name, frozen_copy(getattr(self, name)))
+        object.__setattr__(self, "has_previous_action", bool(self.has_previous_action))
+        if not self.has_previous_action and np.any(self.previous_action != 0.0):
+            raise ValueError(f"restart point {self.origin} has no previous action, but a nonzero one is given")
 
 
 def load_restart_points(paths: Sequence[str | os.PathLike], env_id: str) -> list[RestartPoint]:
@@ -76,6 +85,7 @@ def points_digest(points: Sequence[RestartPoint]) -> str:
     for point in points:
         digest.update(point.state.tobytes())
         digest.update(point.previous_action.tobytes())
+        digest.update(bytes([point.has_previous_action]))
     return digest.hexdigest()
 
 
@@ -100,7 +110,7 @@ def _points(path: Path, demo: Demonstration, task: Task) -> list[RestartPoint]:
     previous = [zero, *demo.actions]
     qpos = state_slices(task.model)["qpos"]
     return [
-        RestartPoint(s, a, f"{path.name}[{t}]")
+        RestartPoint(s, a, f"{path.name}[{t}]", has_previous_action=t > 0)
         for t, (s, a) in enumerate(zip(states, previous))
         if reset_could_produce(task, s[qpos])
     ]

@@ -16,7 +16,7 @@ from dexterity.rl.agent import CoupledTD3Policy, make_policy
 from dexterity.rl.checkpoint import read_file
 from dexterity.rl.config import TD3DemoConfig
 from dexterity.rl.coupling import ActionCoupling
-from dexterity.rl.evaluation import Episode, run_episode
+from dexterity.rl.policy_evaluation import Episode, run_episode
 
 POLICY_FILE = "policy.pt"
 

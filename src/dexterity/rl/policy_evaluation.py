@@ -2,7 +2,7 @@
 
 Used for the learning curve (the environment's own 250-step time limit, 10 episodes from the
 same seeded resets at every evaluation, so that evaluations differ only by the policy) and for
-:func:`dexterity.rl.rollout.rollout_policy` (any length, optional frames).
+:func:`dexterity.rl.policy_rollout.rollout_policy` (any length, optional frames).
 """
 
 from __future__ import annotations
