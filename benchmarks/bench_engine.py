@@ -6,8 +6,7 @@
     Gymnasium's ``AsyncVectorEnv`` of our environments with ``set_state``; target >= 3x. Also the
     most any engine could reach on this machine: cores x single-thread raw physics over the
     AsyncVectorEnv's speed, since no engine runs the same physics faster than every core does.
-(c) planner overhead (sampling, coupling, sorting: the time outside the engine) as a fraction
-    of a planning step; target < 5%.
+(The planner's own overhead, once (c) here, is measured per preset by ``bench_planner.py``.)
 Each ratio is the median over repeats of the two sides measured back to back, so that load
 changes on a shared machine hit both sides alike.
 """
@@ -25,8 +24,6 @@ import numpy as np
 import dexterity  # noqa: F401
 from common import FAMILIES, write_results
 from dexterity.envs.task import N_SUBSTEPS
-from dexterity.planning.config import preset
-from dexterity.planning.planner import Planner
 from dexterity.sim.rollout import RolloutEngine
 
 CORES = os.cpu_count() or 1
@@ -140,18 +137,6 @@ def pipe_overhead(env_id: str, rows: int, horizon: int, repeats: int) -> dict:
     return {"env_id": env_id, "rows": rows, "horizon": horizon, "extra_ms_per_step": 1e3 * float(np.median(extra))}
 
 
-def planner_overhead(env_id: str, repeats: int) -> dict:
-    env, snapshot = start(env_id)
-    config = preset("quick")
-    fractions = []
-    with RolloutEngine(env.task, chunk=config.population) as engine:
-        planner = Planner(config, engine, 50, np.random.default_rng(0))
-        for t in range(repeats):
-            _, stats = planner.plan(snapshot, t)
-            fractions.append(1.0 - stats.rollout_seconds / stats.seconds)
-    return {"env_id": env_id, "preset": config.name, "overhead_fraction": float(np.median(fractions))}
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer rows and repeats")
@@ -172,8 +157,6 @@ def main() -> None:
     )
     pipe = pipe_overhead("EggHandOver-v0", rows // 4, horizon, repeats)
     print(f"    one AsyncVectorEnv worker adds {pipe['extra_ms_per_step']:.2f} ms per step to env.step")
-    overhead = planner_overhead("EggHandOver-v0", repeats)
-    print(f"(c) planner overhead {overhead['overhead_fraction']:.1%} of a planning step (preset quick)")
     path = write_results(
         "engine",
         {
@@ -182,7 +165,6 @@ def main() -> None:
             "physics": physics,
             "async_vector_env": async_result,
             "async_vector_env_pipe": pipe,
-            "planner_overhead": overhead,
         },
     )
     print(f"written {path}")

@@ -20,7 +20,6 @@ Running the same command again resumes interrupted runs and skips finished ones.
 from __future__ import annotations
 
 import argparse
-import ast
 import json
 import logging
 import multiprocessing
@@ -33,8 +32,9 @@ from typing import Any
 
 import dexterity  # noqa: F401
 from dexterity.files import atomic_write_json
+from dexterity.overrides import parse_overrides
 from dexterity.provenance import library_versions, machine
-from dexterity.rl import PRESETS, preset, train
+from dexterity.rl import PRESETS, td3_preset, train
 from dexterity.rl.curves import EvalRecord, plot_curves, read_curves, write_curves
 from dexterity.rl.throughput import Throughput
 from dexterity.rl.trainer import CURVE_CSV, PAPER_TOTAL_STEPS, SUMMARY
@@ -75,23 +75,10 @@ class Job:
 def run(job: Job) -> Path:
     """Train (or resume) one run; in a process of its own when there are several workers."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", force=True)
-    config = preset(job.preset, **job.overrides)
+    config = td3_preset(job.preset, **job.overrides)
     demos = [job.demos] if config.uses_demonstrations else []
     train(ENV_ID, config, demos, job.seed, job.out_dir, job.steps, torch_threads=job.threads)
     return job.out_dir
-
-
-def parse_overrides(pairs: Sequence[str]) -> dict[str, Any]:
-    overrides: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, raw = pair.partition("=")
-        if not sep:
-            raise ValueError(f"--set takes KEY=VALUE, got {pair!r}")
-        try:
-            overrides[key.strip()] = ast.literal_eval(raw)
-        except (ValueError, SyntaxError):
-            overrides[key.strip()] = raw  # a plain string, such as decay_per=step
-    return overrides
 
 
 def _run_record(seed: int, rows: list[EvalRecord], summary: dict[str, Any]) -> dict[str, Any]:
@@ -136,7 +123,7 @@ def summarise(args: argparse.Namespace, steps: int, wall_seconds: list[float]) -
         results[label] = {
             "preset": preset_name,
             "demonstrations": str(args.planner_demos if source == "planner" else args.demos),
-            "config": preset(preset_name, **args.overrides).to_dict(),
+            "config": td3_preset(preset_name, **args.overrides).to_dict(),
             "runs": records,
         }
     write_curves(args.results / "curves.csv", groups)
@@ -188,7 +175,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args.overrides = parse_overrides(args.overrides)
         for _, preset_name, _ in methods(args).values():
-            preset(preset_name, **args.overrides)
+            td3_preset(preset_name, **args.overrides)
         if min(args.seeds, args.workers, args.threads) < 1:
             raise ValueError("--seeds, --workers and --threads must be at least 1")
         runs = len(methods(args)) * args.seeds

@@ -9,16 +9,18 @@ import shutil
 from pathlib import Path
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
 import dexterity  # noqa: F401
 from dexterity.data.convert import ScdmConversionError, convert_scdm, import_scdm
 from dexterity.data.demonstration import DemonstrationError, load_arrays, load_demonstration
-from dexterity.data.scdm import ScdmFormatError
+from dexterity.data.scdm import ScdmFormatError, read_scdm_trajectory
 from dexterity.sim.state import Snapshot, state_slices
 
 EGG_HAND_AND_OBJECT = np.s_[:55]  # qpos without the target marker's free joint
+TWO_EGG = "TwoEggCatchUnderArm-v0"
 
 
 class _Malicious:
@@ -164,3 +166,110 @@ def test_foreign_and_converted_files_are_refused(scdm_data, tmp_path):
     np.savez(bad, **{**record, "qpos": record["qpos"][:-1]})
     with pytest.raises(DemonstrationError, match="qpos has 50 entries, expected 51 for 50 actions"):
         convert_scdm(bad)
+
+
+def _two_object_pickle(scdm_data: Path) -> Path:
+    return scdm_data / "two-object-raw" / TWO_EGG / "failure_1.pkl"
+
+
+def _success_by_hand(model, qpos: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Each egg's success from the data README's rule: d_pos < 0.01 and d_rot < 0.1, with
+    d_rot = 2 arccos(clip(w(q * conj(q_goal)), -1, 1)), where w(q * conj(g)) is the dot product q . g."""
+    columns = []
+    for k, joint in enumerate(("object:joint", "object:joint_2")):
+        address = model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint)]
+        pose, target = qpos[:, address : address + 7], goal[7 * k : 7 * k + 7]
+        d_pos = np.linalg.norm(pose[:, :3] - target[:3], axis=1)
+        d_rot = 2 * np.arccos(np.clip(pose[:, 3:] @ target[3:], -1, 1))
+        columns.append((d_pos < 0.01) & (d_rot < 0.1))
+    return np.stack(columns, axis=1).astype(np.float64)
+
+
+def test_two_object_trajectory_converts_with_all_objects_success(scdm_data, tmp_path):
+    """The authors' TwoEggCatchUnderArm file stores success per egg, (T, 2); the demonstration's
+    success is the environment's (both eggs), and the published per-egg flags are kept."""
+    source = _two_object_pickle(scdm_data)
+    written = import_scdm([source.parent], tmp_path)
+    assert written == [tmp_path / TWO_EGG / "failure_1.npz"]
+    env = gym.make(TWO_EGG)
+    base = env.unwrapped
+    demo = load_demonstration(written[0], model=base.model)  # also validates success_per_object
+    slices = state_slices(base.model)
+    states = np.array([demo.initial_state, *demo.states])
+    qpos, qvel = states[:, slices["qpos"]], states[:, slices["qvel"]]
+    assert demo.env_id == TWO_EGG and qpos.shape[1] == 88 and qvel.shape[1] == 84  # the data README: nq/nv 88/84
+    assert demo.goal.shape == (14,) and len(states) == demo.steps + 1
+    assert demo.config["original_path"] == f"SCDM/TOPDM/prerun_trajectories/{TWO_EGG}/failure_1.pkl"
+
+    per_object = np.array(demo.success_per_object)
+    by_hand = _success_by_hand(base.model, qpos[1:], demo.goal)
+    np.testing.assert_array_equal(per_object, by_hand)  # the published flags, in the goal's object order
+    np.testing.assert_array_equal(demo.success, by_hand.all(axis=1))
+    assert by_hand[:, 0].any() and not by_hand[:, 1].any()  # one egg reaches its goal at times, the other never
+    assert not demo.solved  # "failure": the last step is not a success for both eggs
+
+    # what the environment reports from the stored states: the stored rewards, the all-objects success
+    reward, success = base.task.evaluate(qpos[1:], qvel[1:], None, demo.goal)
+    np.testing.assert_allclose(reward, demo.rewards, rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(success, demo.success)
+
+    # and stepping our environment from the first state follows the published states
+    hand_and_objects = np.r_[0:67, 74:81]  # qpos without the two target markers' free joints
+    env.reset(seed=0)
+    base.set_state(Snapshot(demo.initial_state, demo.goal, 0))
+    for t, (action, state) in enumerate(zip(demo.actions[:10], demo.states)):
+        _, _, _, _, info = env.step(action)
+        divergence = np.max(np.abs(base.data.qpos[hand_and_objects] - state[slices["qpos"]][hand_and_objects]))
+        assert divergence < 1e-5, (t, divergence)
+        assert info["is_success"] == demo.success[t]
+
+
+def test_two_object_npz_record_converts_like_its_pickle(scdm_data, tmp_path):
+    source = _two_object_pickle(scdm_data)
+    original = f"SCDM/TOPDM/prerun_trajectories/{TWO_EGG}/failure_1.pkl"
+    record = read_scdm_trajectory(source, source=original)
+    assert record["success"].shape == (len(record["actions"]), 2)  # kept per object in the record
+    npz = tmp_path / TWO_EGG / "failure_1.npz"
+    npz.parent.mkdir()
+    np.savez(npz, **record)
+    _assert_same_demonstration(convert_scdm(source), convert_scdm(npz))
+    np.savez(npz, **{**record, "success": np.concatenate([record["success"], record["success"][:, :1]], axis=1)})
+    with pytest.raises(
+        ScdmFormatError, match=rf"{re.escape(str(npz))}: success is stored for 3 objects, {TWO_EGG} has 2"
+    ):
+        convert_scdm(npz)
+    np.savez(npz, **{**record, "success": record["success"] * 2})
+    with pytest.raises(ScdmFormatError, match=rf"{re.escape(str(npz))}: success holds values other than 0 and 1"):
+        convert_scdm(npz)
+
+
+def test_import_looks_inside_a_folder_of_folders(scdm_data, tmp_path):
+    # raw/ holds EggHandOver-v0/{success_1,success_2,failure_1}.pkl and penspin_demos/example_2.pkl (data README)
+    written = import_scdm([scdm_data / "raw"], tmp_path / "out")
+    assert sorted(p.relative_to(tmp_path / "out").as_posix() for p in written) == [
+        "EggHandOver-v0/failure_1.npz",
+        "EggHandOver-v0/success_1.npz",
+        "EggHandOver-v0/success_2.npz",
+        "PenSpin-v0/example_2.npz",
+    ]
+    # deeper than one level, with files that are not published data beside them
+    nested = tmp_path / "downloads" / "SCDM" / "TOPDM" / "prerun_trajectories"
+    (nested / TWO_EGG).mkdir(parents=True)
+    shutil.copy(_two_object_pickle(scdm_data), nested / TWO_EGG / "failure_1.pkl")
+    (nested / "notes.txt").write_text("not a trajectory")
+    assert import_scdm([tmp_path / "downloads"], tmp_path / "nested") == [
+        tmp_path / "nested" / TWO_EGG / "failure_1.npz"
+    ]
+
+
+def test_import_names_a_missing_path_and_an_empty_folder(tmp_path):
+    with pytest.raises(DemonstrationError, match=rf"^{re.escape(str(tmp_path / 'missing'))}: SCDM path does not exist"):
+        import_scdm([tmp_path / "missing"], tmp_path / "out")
+    (tmp_path / "empty" / "deeper").mkdir(parents=True)
+    (tmp_path / "empty" / "deeper" / "README.md").write_text("no data")
+    with pytest.raises(
+        DemonstrationError,
+        match=rf"^{re.escape(str(tmp_path / 'empty'))}: the folder holds no SCDM files \(\*\.pkl or \*\.npz\)",
+    ):
+        import_scdm([tmp_path / "empty"], tmp_path / "out")
+    assert not (tmp_path / "out").exists()

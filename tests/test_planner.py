@@ -97,8 +97,9 @@ def test_carry_over_warm_starts_from_the_shifted_best():
         snapshot = Snapshot(read_state(task.model, data), GOAL, 0)
         planner.plan(snapshot, 0)
         best = planner.previous_best.copy()
-        means, carried = planner._initial_means()
-    assert carried == config.population
+        populations = planner._initial_populations()
+    assert [len(z) for z, _ in populations] == [config.population]  # every row carried (carry_frac 1)
+    means = populations[0][0]
     # the first tau-1 steps come from best[1:], sparsely perturbed: about 70% of entries exact
     unchanged = np.isclose(means[:, :-1], np.clip(best[1:], -1, 1))
     assert 0.6 < unchanged.mean() < 0.8

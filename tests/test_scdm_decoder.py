@@ -17,20 +17,13 @@ import pytest
 
 from dexterity.data.scdm import ScdmFormatError, decode_pickle, read_scdm_trajectory
 
-SCDM = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "scdm"
-
-# raw pickle (relative to SCDM/raw) -> its converted counterpart (relative to SCDM)
+# raw pickle (relative to scdm_data/raw) -> its converted counterpart (relative to scdm_data)
 RAW_TO_NPZ = {
     "EggHandOver-v0/success_1.pkl": "prerun/EggHandOver-v0/success_1.npz",
     "EggHandOver-v0/success_2.pkl": "prerun/EggHandOver-v0/success_2.npz",
     "EggHandOver-v0/failure_1.pkl": "prerun/EggHandOver-v0/failure_1.npz",
     "penspin_demos/example_2.pkl": "penspin_demos/example_2.npz",
 }
-
-needs_data = pytest.mark.skipif(
-    not (SCDM / "raw").is_dir(),
-    reason=f"the shared SCDM data is not present at {SCDM} (it sits next to the checkout, in shared/data/scdm)",
-)
 
 GLOBAL_REFUSED = re.compile(
     r"refusing to decode: the pickle references the global (os|posix)\.system \(byte \d+\), "
@@ -61,11 +54,10 @@ def _write(path: Path, data: bytes) -> Path:
 # -- the published files -----------------------------------------------------------------------
 
 
-@needs_data
 @pytest.mark.parametrize("raw", sorted(RAW_TO_NPZ))
-def test_raw_file_matches_converted_npz(raw: str) -> None:
-    got = read_scdm_trajectory(SCDM / "raw" / raw)
-    with np.load(SCDM / RAW_TO_NPZ[raw]) as npz:
+def test_raw_file_matches_converted_npz(scdm_data: Path, raw: str) -> None:
+    got = read_scdm_trajectory(scdm_data / "raw" / raw)
+    with np.load(scdm_data / RAW_TO_NPZ[raw]) as npz:
         expected = {k: npz[k] for k in npz.files}
     assert list(got) == list(expected)
     for key, want in expected.items():
@@ -77,26 +69,82 @@ def test_raw_file_matches_converted_npz(raw: str) -> None:
         assert np.array_equal(got[key], want), key
 
 
-@needs_data
-def test_source_defaults_to_the_path_as_given_and_can_be_overridden() -> None:
-    path = SCDM / "raw" / "penspin_demos" / "example_2.pkl"
+def test_source_defaults_to_the_path_as_given_and_can_be_overridden(scdm_data: Path) -> None:
+    path = scdm_data / "raw" / "penspin_demos" / "example_2.pkl"
     assert read_scdm_trajectory(path)["source"][()] == str(path)
     label = "SCDM/TD3_plus_demos/demonstrations/example_2.pkl"
     source = read_scdm_trajectory(str(path), source=label)["source"]
     assert source.shape == () and source.dtype.kind == "U" and source[()] == label
 
 
-@needs_data
-def test_decode_pickle_gives_plain_data_with_states_as_dicts() -> None:
-    tree = decode_pickle(SCDM / "raw" / "EggHandOver-v0" / "success_1.pkl")
+def test_decode_pickle_gives_plain_data_with_states_as_dicts(scdm_data: Path) -> None:
+    tree = decode_pickle(scdm_data / "raw" / "EggHandOver-v0" / "success_1.pkl")
     assert isinstance(tree, dict)
     assert set(tree) == {"sim_states", "actions", "rewards", "success", "goal", "best_rewards_it", "ag"}
     state = tree["sim_states"][0]
     assert set(state) == {"time", "qpos", "qvel", "act", "udd_state"}
     assert state["qpos"].shape == (62,) and state["qvel"].shape == (60,)
     assert state["act"] is None and state["udd_state"] == {}
-    demo = decode_pickle(SCDM / "raw" / "penspin_demos" / "example_2.pkl")
+    demo = decode_pickle(scdm_data / "raw" / "penspin_demos" / "example_2.pkl")
     assert set(demo) == {"observations", "actions", "rewards", "init_state_dict", "sim_states"}
+
+
+def test_two_object_pickle_keeps_success_per_object(scdm_data: Path) -> None:
+    """The data README: success per object (T, 2), a 14-number goal (two 7-number poses), nq/nv 88/84."""
+    path = scdm_data / "two-object-raw" / "TwoEggCatchUnderArm-v0" / "failure_1.pkl"
+    tree = decode_pickle(path)
+    assert set(tree["goal"]) == {"object_1", "object_2"}
+    got = read_scdm_trajectory(path)
+    steps = len(got["actions"])
+    assert got["qpos"].shape == (steps + 1, 88) and got["qvel"].shape == (steps + 1, 84)
+    assert got["success"].shape == (steps, 2) and got["success"].dtype == np.float32
+    np.testing.assert_array_equal(got["success"], np.array(tree["success"]))  # as stored, per object
+    assert not got["success"][-1].all()  # a failure file: not a success for both eggs at the end
+    np.testing.assert_array_equal(got["goal"], np.concatenate([tree["goal"]["object_1"], tree["goal"]["object_2"]]))
+    np.testing.assert_allclose(np.linalg.norm(got["goal"].reshape(2, 7)[:, 3:], axis=1), 1.0, rtol=0, atol=1e-12)
+    # the prerun convention: the time starts at 0.4 after the reset and goes up by 0.04 per step
+    np.testing.assert_allclose(got["time"], 0.4 + 0.04 * np.arange(steps + 1), rtol=0, atol=1e-9)
+
+
+def _prerun_tree(**changes) -> dict:
+    """A tiny prerun trajectory as plain data: 2 states, 1 action, two objects."""
+    state = {"time": 0.4, "qpos": np.zeros(3), "qvel": np.zeros(3), "act": None, "udd_state": {}}
+    tree = {
+        "sim_states": [state, {**state, "time": 0.44}],
+        "actions": [np.zeros(2)],
+        "rewards": [np.float64(0.5)],
+        "success": [np.array([1.0, 0.0], dtype=np.float32)],
+        "goal": {"object_1": np.arange(7.0), "object_2": np.arange(7.0, 14.0)},
+        "best_rewards_it": [[1.0, 2.0]],
+    }
+    return {**tree, **changes}
+
+
+def test_a_goal_per_object_becomes_one_flat_goal_in_object_order(tmp_path: Path) -> None:
+    path = _write(tmp_path / "two.pkl", pickle.dumps(_prerun_tree()))
+    got = read_scdm_trajectory(path)
+    np.testing.assert_array_equal(got["goal"], np.arange(14.0))
+    np.testing.assert_array_equal(got["success"], [[1.0, 0.0]])
+    np.testing.assert_array_equal(got["best_rewards_it_len"], [2])
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        (
+            {"goal": {"object_1": np.zeros(7), "object_3": np.zeros(7)}},
+            r"goal' has the keys \['object_1', 'object_3'\]",
+        ),
+        ({"success": [np.array([[1.0]])]}, r"success is not a numeric array of rank 1 or 2 \(shape \(1, 1, 1\)\)"),
+        ({"success": [np.array([0.5, 1.0])]}, "success holds values other than 0 and 1"),
+        ({"rewards": [0.5, 0.5]}, "rewards has 2 entries, expected 1 for 1 actions"),
+        ({"best_rewards_it": [[1.0], [2.0]]}, "best_rewards_it_len has 2 entries, expected 1 for 1 actions"),
+    ],
+)
+def test_a_record_that_does_not_fit_the_schema_is_refused(tmp_path: Path, changes: dict, message: str) -> None:
+    path = _write(tmp_path / "bad.pkl", pickle.dumps(_prerun_tree(**changes)))
+    with pytest.raises(ScdmFormatError, match=rf"^{re.escape(str(path))}: .*{message}"):
+        read_scdm_trajectory(path)
 
 
 # -- hostile and damaged input -----------------------------------------------------------------
@@ -143,19 +191,17 @@ def test_code_running_opcodes_are_refused(tmp_path: Path) -> None:
         decode_pickle(inst)
 
 
-@needs_data
 @pytest.mark.parametrize("raw", ["EggHandOver-v0/success_1.pkl", "penspin_demos/example_2.pkl"])
-def test_truncated_file_is_refused(tmp_path: Path, raw: str) -> None:
-    data = (SCDM / "raw" / raw).read_bytes()
+def test_truncated_file_is_refused(scdm_data: Path, tmp_path: Path, raw: str) -> None:
+    data = (scdm_data / "raw" / raw).read_bytes()
     half = _write(tmp_path / "half.pkl", data[: len(data) // 2])
     with pytest.raises(ScdmFormatError, match=rf"^{re.escape(str(half))}: truncated or corrupt pickle"):
         read_scdm_trajectory(half)
 
 
-@needs_data
-def test_every_cut_of_a_real_file_fails_cleanly(tmp_path: Path) -> None:
+def test_every_cut_of_a_real_file_fails_cleanly(scdm_data: Path, tmp_path: Path) -> None:
     """Cuts inside opcodes and inside joblib's raw array bytes: only ScdmFormatError comes out."""
-    data = (SCDM / "raw" / "EggHandOver-v0" / "success_1.pkl").read_bytes()
+    data = (scdm_data / "raw" / "EggHandOver-v0" / "success_1.pkl").read_bytes()
     cut = tmp_path / "cut.pkl"
     for n in [*range(1, 300, 7), *range(300, len(data), 997), len(data) - 1]:
         cut.write_bytes(data[:n])
@@ -163,9 +209,8 @@ def test_every_cut_of_a_real_file_fails_cleanly(tmp_path: Path) -> None:
             decode_pickle(cut)
 
 
-@needs_data
-def test_trailing_bytes_are_refused(tmp_path: Path) -> None:
-    data = (SCDM / "raw" / "penspin_demos" / "example_2.pkl").read_bytes()
+def test_trailing_bytes_are_refused(scdm_data: Path, tmp_path: Path) -> None:
+    data = (scdm_data / "raw" / "penspin_demos" / "example_2.pkl").read_bytes()
     path = _write(tmp_path / "trailing.pkl", data + b"\x00\x01")
     with pytest.raises(ScdmFormatError, match=r"corrupt pickle: 2 unexpected bytes after STOP"):
         decode_pickle(path)
@@ -200,7 +245,9 @@ def test_object_dtype_is_refused(tmp_path: Path) -> None:
 
 def test_a_plain_dict_is_not_a_trajectory(tmp_path: Path) -> None:
     path = _write(tmp_path / "plain.pkl", pickle.dumps({"x": 1}))
-    with pytest.raises(ScdmFormatError, match=r"neither a prerun trajectory nor a PenSpin demo; keys \['x'\]"):
+    with pytest.raises(
+        ScdmFormatError, match=r"neither a TOPDM prerun trajectory nor a PenSpin demonstration; keys \['x'\]"
+    ):
         read_scdm_trajectory(path)
 
 

@@ -17,6 +17,8 @@ What a converted file holds, and why:
 - **Prerun trajectories** have T+1 states and T actions: ``initial_state`` is state 0 and
   ``states`` are states 1..T; actions, rewards and success are copied; ``goal`` is the published
   goal; the planner's per-iteration best scores become ``plan_best_scores``/``plan_iterations``.
+  The two-object files store success per object, (T, 2): ``success`` becomes what the environment
+  reports (1 where every object succeeds) and ``success_per_object`` keeps the published flags.
 - **PenSpin demonstrations** have T states and T actions, but the state reached by the last
   action was not published. A demonstration needs the state after every action, so the last
   action and its reward are dropped: T-1 steps (``actions[:-1]``, ``states[1:]``,
@@ -26,20 +28,22 @@ What a converted file holds, and why:
 
 The authors' environment ids map to ours by :data:`ENV_ALIASES`: the single-hand "Full" tasks
 are the paper's modified ones (full rotation, 1 cm), registered here as ``...FullPaper-v0``.
+
+Reading a published file and checking its arrays is :mod:`dexterity.data.scdm`'s job
+(:func:`read_scdm_record`); this module checks only what depends on the environment.
 """
 
 from __future__ import annotations
 
 import functools
 import os
-import zipfile
 from pathlib import Path, PurePosixPath
 
 import mujoco
 import numpy as np
 
-from dexterity.data.demonstration import Demonstration, DemonstrationError
-from dexterity.data.scdm import read_scdm_trajectory
+from dexterity.data.demonstration import Demonstration, all_objects_success, expand_paths
+from dexterity.data.scdm import SUFFIXES, ScdmFormatError, read_scdm_record, record_kind
 from dexterity.envs.registry import TASKS, task_spec
 from dexterity.envs.task import Task
 from dexterity.provenance import library_versions
@@ -66,11 +70,6 @@ _AUTHOR_IDS = {
 _PENSPIN_FOLDERS = ("penspin_demos", "TD3_plus_demos/demonstrations")
 ENV_ALIASES: dict[str, str] = {**_AUTHOR_IDS, **dict.fromkeys(_PENSPIN_FOLDERS, "PenSpin-v0")}
 ORIGINAL_SIMULATOR = "MuJoCo 2.0 / mujoco-py"
-_ZIP_MAGIC = b"PK\x03\x04"  # every .npz is a zip archive
-_STATE_KEYS = ("time", "qpos", "qvel", "actions", "rewards")
-_PRERUN_KEYS = (*_STATE_KEYS, "success", "goal", "best_rewards_it", "best_rewards_it_len")
-_PENSPIN_KEYS = (*_STATE_KEYS, "observations")
-_RANKS = {"qpos": 2, "qvel": 2, "actions": 2, "observations": 2}  # every other array is 1-d
 _NOTES = {
     "prerun": (
         "TOPDM trajectory published by the SCDM authors (MuJoCo 2.0, original models). States rebuilt on this "
@@ -84,92 +83,19 @@ _NOTES = {
         "that led into that state (the zero action first)."
     ),
 }
+_PER_OBJECT_NOTE = (
+    " Success was published per object: success is 1 where every object succeeds (what the environment reports), "
+    "success_per_object holds the published flags."
+)
 
 
-class ScdmConversionError(DemonstrationError):
-    """A published trajectory that cannot be converted: the file and the reason."""
+# One error for a published file that cannot be used, read or converted (it names the file). The
+# old name stays for callers that catch it.
+ScdmConversionError = ScdmFormatError
 
 
 def _fail(path: str | os.PathLike, reason: str) -> ScdmConversionError:
     return ScdmConversionError(f"{os.fspath(path)}: {reason}")
-
-
-# ---------------------------------------------------------------------------------- reading
-
-
-def record_kind(record: dict[str, np.ndarray]) -> str:
-    """``"prerun"`` (planner trajectory, has planner statistics) or ``"penspin"`` (has observations)."""
-    if "best_rewards_it" in record:
-        return "prerun"
-    if "observations" in record:
-        return "penspin"
-    return "unknown"
-
-
-def read_scdm_record(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """The published arrays of one file, raw pickle or converted ``.npz``, told apart by content.
-
-    A zip archive is read with ``np.load(allow_pickle=False)``; anything else goes to the static
-    pickle decoder, which refuses (with :class:`~dexterity.data.scdm.ScdmFormatError`) whatever is
-    not plain data. Either way the arrays are checked for consistent shapes before use.
-    """
-    path = Path(path)
-    try:
-        with open(path, "rb") as handle:
-            magic = handle.read(len(_ZIP_MAGIC))
-    except OSError as error:
-        raise _fail(path, f"cannot read the file: {error}") from None
-    if magic == _ZIP_MAGIC:
-        try:
-            with np.load(path, allow_pickle=False) as archive:
-                record = {key: archive[key] for key in archive.files}
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError) as error:
-            raise _fail(path, f"not a readable .npz file (truncated or corrupt?): {error}") from None
-        if "format" in record:
-            raise _fail(path, f"already a converted demonstration (format {str(record['format'])!r})")
-    else:
-        record = read_scdm_trajectory(path)
-    _check_record(path, record)
-    return record
-
-
-def _check_record(path: Path, record: dict[str, np.ndarray]) -> None:
-    """Refuse a record whose arrays are missing, of the wrong rank or length, or non-finite.
-
-    The pickle decoder already checks its own output; ``.npz`` files get the same scrutiny here so
-    that a hand-edited or foreign archive fails with its name, not deep inside NumPy.
-    """
-    kind = record_kind(record)
-    if kind == "unknown":
-        raise _fail(path, f"neither a TOPDM prerun trajectory nor a PenSpin demonstration; keys {sorted(record)}")
-    required = _PRERUN_KEYS if kind == "prerun" else _PENSPIN_KEYS
-    missing = [k for k in required if k not in record]
-    if missing:
-        raise _fail(path, f"{kind} record lacks {', '.join(missing)}")
-    for key in required:
-        rank = _RANKS.get(key, 1)
-        if record[key].ndim != rank or not np.issubdtype(record[key].dtype, np.number):
-            raise _fail(path, f"{key} is not a numeric array of rank {rank} (shape {record[key].shape})")
-    steps = len(record["actions"])
-    n_states = steps + 1 if kind == "prerun" else steps
-    if kind == "penspin" and steps < 2:
-        raise _fail(path, f"a PenSpin demonstration needs at least 2 states, found {steps}")
-    per_step = ("rewards", "success", "best_rewards_it_len") if kind == "prerun" else ("rewards", "observations")
-    lengths = {"time": n_states, "qpos": n_states, "qvel": n_states, **dict.fromkeys(per_step, steps)}
-    for key, length in lengths.items():
-        if len(record[key]) != length:
-            raise _fail(path, f"{key} has {len(record[key])} entries, expected {length} for {steps} actions")
-    if kind == "prerun":
-        iterations = record["best_rewards_it_len"]
-        if (
-            iterations.dtype.kind not in "iu"
-            or (iterations < 0).any()
-            or iterations.sum() != len(record["best_rewards_it"])
-        ):
-            raise _fail(path, "best_rewards_it_len does not split best_rewards_it into per-step runs")
-    for key in ("time", "qpos", "qvel", "actions"):
-        if not np.isfinite(record[key]).all():
-            raise _fail(path, f"{key} holds NaN or inf")
 
 
 # ---------------------------------------------------------------------------------- environment id
@@ -220,8 +146,13 @@ def _check_env(path: Path, record: dict[str, np.ndarray], kind: str, env_id: str
     has_goal = task.spec.definition.has_goal
     if (kind == "penspin") == has_goal:
         raise _fail(path, f"a {kind} record cannot be a demonstration of {env_id} (goal task: {has_goal})")
+    if kind == "penspin" and len(record["actions"]) < 2:
+        raise _fail(path, f"a PenSpin demonstration needs at least 2 states, found {len(record['actions'])}")
     if kind == "prerun" and record["goal"].shape != (task.goal_size,):
         raise _fail(path, f"goal has shape {record['goal'].shape}, {env_id} needs ({task.goal_size},)")
+    success = record.get("success")
+    if success is not None and success.ndim == 2 and success.shape[1] != task.n_objects:
+        raise _fail(path, f"success is stored for {success.shape[1]} objects, {env_id} has {task.n_objects}")
     observed = record.get("observations")
     if observed is not None and not np.array_equal(task.observation(record["qpos"], record["qvel"]), observed):
         raise _fail(path, f"the stored observations do not follow from qpos/qvel in {env_id}'s layout")
@@ -261,9 +192,13 @@ def convert_record(
     states = _states(task, record)
     actions = np.asarray(record["actions"], dtype=np.float64)
     rewards = np.asarray(record["rewards"], dtype=np.float64)
+    per_object = np.zeros((0, 0))
+    note = _NOTES[kind]
     if kind == "prerun":
         steps = len(actions)
         success = np.asarray(record["success"], dtype=np.float64)
+        if success.ndim == 2:
+            per_object, success, note = success, all_objects_success(success), note + _PER_OBJECT_NOTE
         goal = np.asarray(record["goal"], dtype=np.float64)
         lengths = record["best_rewards_it_len"]
         best = np.split(np.asarray(record["best_rewards_it"], dtype=np.float64), np.cumsum(lengths)[:-1])
@@ -280,7 +215,7 @@ def convert_record(
         initial_state=states[0],
         goal=goal,
         layout=np.array([model.nq, model.nv, model.nu, state_size(model)]),
-        config={"source": "scdm", "source_path": str(path), "original_path": original_path, "note": _NOTES[kind]},
+        config={"source": "scdm", "source_path": str(path), "original_path": original_path, "note": note},
         versions={**library_versions(), "original": ORIGINAL_SIMULATOR},
         actions=list(actions),
         states=list(states[1 : steps + 1]),
@@ -289,6 +224,7 @@ def convert_record(
         plan_best_scores=list(best),
         plan_seconds=[float("nan")] * steps,
         plan_sim_steps=[0] * steps,
+        success_per_object=list(per_object),
     )
 
 
@@ -320,30 +256,15 @@ def convert_scdm(path: str | os.PathLike, env_id: str | None = None) -> Demonstr
     return convert_record(record, env_id, path, _original_path(path, record, env_id))
 
 
-def _expand(paths: list[Path]) -> list[Path]:
-    files: list[Path] = []
-    for path in map(Path, paths):
-        if path.is_dir():
-            found = sorted(p for p in path.iterdir() if p.suffix in (".pkl", ".npz") and p.is_file())
-            if not found:
-                raise _fail(path, "folder holds no .pkl or .npz files")
-            files += found
-        elif path.is_file():
-            files.append(path)
-        else:
-            raise _fail(path, "no such file or folder")
-    return files
-
-
 def import_scdm(paths: list[Path], out_dir: Path, env_id: str | None = None) -> list[Path]:
-    """Convert many published files (folders expand to their ``*.pkl`` and ``*.npz``).
+    """Convert many published files (a folder stands for every ``*.pkl`` and ``*.npz`` below it, at any depth).
 
     Writes ``<out_dir>/<env_id>/<stem>.npz`` and returns the written paths. Everything is
     converted before anything is written, so a bad file (named in the error) leaves ``out_dir``
     untouched, and two inputs that would write the same output are refused.
     """
     converted: dict[Path, tuple[Path, Demonstration]] = {}
-    for source in _expand(paths):
+    for source in expand_paths(paths, SUFFIXES, what="SCDM"):
         demo = convert_scdm(source, env_id)
         target = Path(out_dir) / demo.env_id / f"{source.stem}.npz"
         if target in converted:

@@ -1,4 +1,8 @@
-"""Static reader for the SCDM authors' published trajectory pickles.
+"""The one reader of the SCDM authors' published trajectories: pickles and their converted ``.npz``.
+
+This module reads a published file into a *record*, the plain arrays that
+``shared/data/scdm/README.md`` describes, and holds the one description and check of a record
+(:func:`check_record`). :mod:`dexterity.data.convert` turns records into demonstrations.
 
 The authors of SCDM (Charlesworth & Montana, ICML 2021) published their planner trajectories and
 PenSpin demonstrations as joblib pickles that refer to ``mujoco_py.cymj.MjSimState`` and to
@@ -18,7 +22,8 @@ arrays (``_reconstruct`` + BUILD, and protocol 5's ``_frombuffer``) are also und
 test pickles made with :func:`pickle.dumps` can be read too.
 
 Anything else (another global, an opcode that needs code to run, a truncated or corrupt stream)
-raises :class:`ScdmFormatError`, which names the file and the offending global or byte offset.
+raises :class:`ScdmFormatError`, which names the file and the offending global or byte offset. So
+does a record that does not fit the schema, whichever form it came from.
 """
 
 from __future__ import annotations
@@ -28,17 +33,33 @@ import math
 import os
 import pickletools
 import re
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["ScdmFormatError", "decode_pickle", "read_scdm_trajectory"]
+from dexterity.data.demonstration import DemonstrationError
+
+__all__ = [
+    "SUFFIXES",
+    "ScdmFormatError",
+    "check_record",
+    "decode_pickle",
+    "read_scdm_record",
+    "read_scdm_trajectory",
+    "record_kind",
+]
 
 
-class ScdmFormatError(ValueError):
-    """The file is not a pickle this static decoder accepts (unknown global, corrupt, truncated)."""
+class ScdmFormatError(DemonstrationError):
+    """A published file that cannot be used; the message names the file and the problem.
+
+    A pickle this static decoder does not accept (unknown global, corrupt, truncated), a record
+    that does not fit the schema, or (raised by :mod:`dexterity.data.convert` under its other name,
+    ``ScdmConversionError``) a record that does not fit the environment it is converted for.
+    """
 
 
 # The only globals a stream may name. Each maps to how the decoder interprets it; none is imported.
@@ -57,9 +78,6 @@ _ALLOWED_GLOBALS: dict[tuple[str, str], str] = {
 
 # MjSimState is a namedtuple of these fields (mujoco-py); it becomes a plain dict of them.
 _SIM_STATE_FIELDS = ("time", "qpos", "qvel", "act", "udd_state")
-
-# The MjSimState fields that a trajectory keeps (act is None and udd_state is {} in every file).
-_STATE_KEYS = {"time", "qpos", "qvel"}
 
 # The fields of a joblib NumpyArrayWrapper's state that the decoder understands.
 _WRAPPER_KEYS = {"subclass", "shape", "order", "dtype", "allow_mmap"}
@@ -431,21 +449,133 @@ def decode_pickle(path: str | os.PathLike[str]) -> Any:
     return _Decoder(data, name).run()
 
 
-def _array(values: Any, what: str, path: str, dtype: str, ndim: int) -> np.ndarray:
-    """Stack one field into a single numeric array of ``ndim`` dimensions, or fail clearly.
+# ---------------------------------------------------------------------------------- the record
+#
+# A record is the arrays of one published file, decoded from the original pickle or loaded from its
+# converted ``.npz`` (shared/data/scdm/README.md lists them). _SCHEMA is the one description of a
+# record and check_record the one check of it; the converter relies on both.
 
-    The fields are lists of per-step arrays or numpy scalars (or one array already); they must
-    stack without ragged rows or non-numeric content.
+
+@dataclass(frozen=True)
+class _Field:
+    """One array of a record: the dtype a pickle's value becomes, the allowed ranks, the length rule."""
+
+    dtype: str
+    ranks: tuple[int, ...] = (1,)
+    length: str | None = None  # "states", "steps" (actions), or None: not tied to the steps
+
+
+# the MjSimState fields that a record keeps (act is None and udd_state is {} in every file)
+_STATE_FIELDS = {name: _Field("f8", (1,) if name == "time" else (2,), "states") for name in ("time", "qpos", "qvel")}
+_STEP_FIELDS = {"actions": _Field("f8", (2,), "steps"), "rewards": _Field("f8", (1,), "steps")}
+_SCHEMA: dict[str, dict[str, _Field]] = {
+    # T+1 states for T actions
+    "prerun": {
+        **_STATE_FIELDS,
+        **_STEP_FIELDS,
+        "success": _Field("f4", (1, 2), "steps"),  # (T,); (T, objects) in the two-object tasks
+        "goal": _Field("f8"),  # one 7-number pose per object
+        "best_rewards_it": _Field("f8"),
+        "best_rewards_it_len": _Field("i8", (1,), "steps"),
+    },
+    # T states for T actions (the state after the last action was not published)
+    "penspin": {**_STATE_FIELDS, "observations": _Field("f8", (2,), "states"), **_STEP_FIELDS},
+}
+
+# The files that a folder of published data contributes (see dexterity.data.demonstration.expand_paths).
+SUFFIXES = (".pkl", ".npz")
+_ZIP_MAGIC = b"PK\x03\x04"  # every .npz is a zip archive
+
+
+def record_kind(record: Any) -> str:
+    """``"prerun"`` (planner trajectory, has planner statistics), ``"penspin"`` (has observations), or ``"unknown"``.
+
+    ``record`` is a record or a decoded pickle: anything that answers ``in`` for its field names.
+    """
+    if "best_rewards_it" in record:
+        return "prerun"
+    if "observations" in record:
+        return "penspin"
+    return "unknown"
+
+
+def _known_kind(path: str, record: Any) -> str:
+    kind = record_kind(record)
+    if kind == "unknown":
+        keys = sorted(map(str, record))[:20]
+        raise ScdmFormatError(f"{path}: neither a TOPDM prerun trajectory nor a PenSpin demonstration; keys {keys}")
+    return kind
+
+
+def check_record(path: str | os.PathLike[str], record: dict[str, np.ndarray]) -> str:
+    """Refuse a record whose arrays are missing, of the wrong rank or length, or unusable; return its kind.
+
+    Both forms of a published file, the pickle and the ``.npz``, pass through here, so that a
+    hand-edited or foreign file fails with its name and the problem, not deep inside NumPy.
+    """
+    name = os.fspath(path)
+
+    def fail(reason: str) -> ScdmFormatError:
+        return ScdmFormatError(f"{name}: {reason}")
+
+    kind = _known_kind(name, record)
+    schema = _SCHEMA[kind]
+    missing = [key for key in schema if key not in record]
+    if missing:
+        raise fail(f"{kind} record lacks {', '.join(missing)}")
+    for key, spec in schema.items():
+        value = record[key]
+        if value.ndim not in spec.ranks or not np.issubdtype(value.dtype, np.number):
+            ranks = " or ".join(map(str, spec.ranks))
+            raise fail(f"{key} is not a numeric array of rank {ranks} (shape {value.shape})")
+    steps = len(record["actions"])
+    counts = {"states": steps + 1 if kind == "prerun" else steps, "steps": steps}
+    for key, spec in schema.items():
+        if spec.length is not None and len(record[key]) != counts[spec.length]:
+            raise fail(f"{key} has {len(record[key])} entries, expected {counts[spec.length]} for {steps} actions")
+    if kind == "prerun":
+        success = record["success"]
+        if success.ndim == 2 and success.shape[1] == 0:
+            raise fail("success is stored per object but names no object (shape (T, 0))")
+        if not np.isin(success, (0, 1)).all():
+            raise fail("success holds values other than 0 and 1")
+        iterations = record["best_rewards_it_len"]
+        if (
+            iterations.dtype.kind not in "iu"
+            or (iterations < 0).any()
+            or iterations.sum() != len(record["best_rewards_it"])
+        ):
+            raise fail("best_rewards_it_len does not split best_rewards_it into per-step runs")
+    for key in ("time", "qpos", "qvel", "actions"):
+        if not np.isfinite(record[key]).all():
+            raise fail(f"{key} holds NaN or inf")
+    return kind
+
+
+def _stack(values: Any, what: str, path: str, spec: _Field) -> np.ndarray:
+    """One field of a pickle (a list of per-step arrays or numpy scalars, or one array) as one array.
+
+    Ragged rows and non-numeric content fail here; ranks and lengths are left to :func:`check_record`.
     """
     try:
         if isinstance(values, list):
-            values = np.stack([np.asarray(v) for v in values]) if values else np.zeros((0,) * ndim)
-        out = np.asarray(values, dtype=dtype)
+            values = np.stack([np.asarray(v) for v in values]) if values else np.zeros((0,) * spec.ranks[0])
+        return np.asarray(values, dtype=spec.dtype)
     except (ValueError, TypeError) as exc:
         raise ScdmFormatError(f"{path}: field {what!r} is not a numeric array: {exc}") from None
-    if out.ndim != ndim:
-        raise ScdmFormatError(f"{path}: field {what!r} has shape {out.shape}, expected {ndim} dimensions")
-    return out
+
+
+def _goal(path: str, goal: Any) -> Any:
+    """The two-object files store one goal pose per object (``object_1``, ``object_2``): flat, in that order."""
+    if not isinstance(goal, dict):
+        return goal
+    names = [f"object_{k}" for k in range(1, len(goal) + 1)]
+    if set(goal) != set(names):
+        raise ScdmFormatError(f"{path}: field 'goal' has the keys {sorted(map(str, goal))}, expected {names}")
+    poses = [_stack(goal[n], f"goal[{n!r}]", path, _Field("f8")) for n in names]
+    if any(pose.ndim != 1 for pose in poses):
+        raise ScdmFormatError(f"{path}: field 'goal' holds poses that are not flat: {[p.shape for p in poses]}")
+    return np.concatenate(poses)
 
 
 def read_scdm_trajectory(path: str | os.PathLike[str], source: str | None = None) -> dict[str, np.ndarray]:
@@ -454,47 +584,66 @@ def read_scdm_trajectory(path: str | os.PathLike[str], source: str | None = None
     A TOPDM prerun trajectory (it has ``best_rewards_it``) gives ``time, qpos, qvel, actions,
     rewards, success, goal, best_rewards_it, best_rewards_it_len, source`` with T+1 states for T
     actions; a PenSpin demonstration (it has ``observations``) gives ``time, qpos, qvel,
-    observations, actions, rewards, source`` with T states for T actions. ``ag`` and
-    ``init_state_dict`` are dropped, as in the converted files. ``source`` defaults to the path as
-    given and is stored as a 0-d unicode array. Raises :class:`ScdmFormatError` on any mismatch.
+    observations, actions, rewards, source`` with T states for T actions. In the two-object tasks
+    ``success`` stays per object, (T, 2), and the goal's per-object poses become one flat array.
+    ``ag`` and ``init_state_dict`` are dropped, as in the converted files. ``source`` defaults to
+    the path as given and is stored as a 0-d unicode array. Raises :class:`ScdmFormatError` on any
+    mismatch (see :func:`check_record`).
     """
     name = os.fspath(path)
     tree = decode_pickle(name)
     if not isinstance(tree, dict):
         raise ScdmFormatError(f"{name}: expected a dict at the top of the pickle, found {type(tree).__name__}")
-    if "best_rewards_it" in tree:
-        kind, required = "prerun", ("sim_states", "actions", "rewards", "success", "goal", "best_rewards_it")
-    elif "observations" in tree:
-        kind, required = "penspin", ("sim_states", "observations", "actions", "rewards")
-    else:
-        raise ScdmFormatError(f"{name}: neither a prerun trajectory nor a PenSpin demo; keys {list(tree)[:20]}")
-    missing = [k for k in required if k not in tree]
+    kind = _known_kind(name, tree)
+    # the pickle's names: sim_states holds the state fields, best_rewards_it also gives the run lengths
+    fields = [key for key in _SCHEMA[kind] if key not in _STATE_FIELDS and key != "best_rewards_it_len"]
+    missing = [key for key in ("sim_states", *fields) if key not in tree]
     if missing:
         raise ScdmFormatError(f"{name}: {kind} pickle lacks the fields {missing}")
     states = tree["sim_states"]
-    if not isinstance(states, list) or not all(isinstance(s, dict) and s.keys() >= _STATE_KEYS for s in states):
+    if not isinstance(states, list) or not all(
+        isinstance(s, dict) and s.keys() >= _STATE_FIELDS.keys() for s in states
+    ):
         raise ScdmFormatError(f"{name}: 'sim_states' is not a list of MjSimState")
 
-    out = {f: _array([s[f] for s in states], f, name, "f8", 1 if f == "time" else 2) for f in ("time", "qpos", "qvel")}
-    if kind == "penspin":
-        out["observations"] = _array(tree["observations"], "observations", name, "f8", 2)
-    out["actions"] = _array(tree["actions"], "actions", name, "f8", 2)
-    out["rewards"] = _array(tree["rewards"], "rewards", name, "f8", 1)
-    if kind == "prerun":
-        out["success"] = _array(tree["success"], "success", name, "f4", 1)
-        out["goal"] = _array(tree["goal"], "goal", name, "f8", 1)
-        runs = tree["best_rewards_it"]
-        if not isinstance(runs, list):
-            raise ScdmFormatError(f"{name}: field 'best_rewards_it' is not a list of per-step lists")
-        runs = [_array(r, "best_rewards_it", name, "f8", 1) for r in runs]
-        out["best_rewards_it"] = np.concatenate(runs) if runs else np.zeros(0)
-        out["best_rewards_it_len"] = np.array([r.size for r in runs], dtype="i8")
-
-    steps = len(out["actions"])
-    expected_states = steps + 1 if kind == "prerun" else steps
-    per_step = [k for k in ("rewards", "success", "observations", "best_rewards_it_len") if k in out]
-    if len(states) != expected_states or any(len(out[k]) != steps for k in per_step):
-        lengths = {k: len(v) for k, v in out.items()}
-        raise ScdmFormatError(f"{name}: inconsistent {kind} lengths for {steps} actions: {lengths}")
+    out = {key: _stack([s[key] for s in states], key, name, spec) for key, spec in _STATE_FIELDS.items()}
+    for key in fields:
+        spec = _SCHEMA[kind][key]
+        if key == "best_rewards_it":
+            runs = tree[key]
+            runs = [_stack(run, key, name, spec) for run in runs] if isinstance(runs, list) else None
+            if runs is None or any(run.ndim != 1 for run in runs):
+                raise ScdmFormatError(f"{name}: field 'best_rewards_it' is not a list of per-step lists")
+            out[key] = np.concatenate(runs) if runs else np.zeros(0)
+            out["best_rewards_it_len"] = np.array([run.size for run in runs], dtype="i8")
+        else:
+            out[key] = _stack(_goal(name, tree[key]) if key == "goal" else tree[key], key, name, spec)
     out["source"] = np.array(name if source is None else source, dtype=str)
+    check_record(name, out)
     return out
+
+
+def read_scdm_record(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """The checked arrays of one published file, raw pickle or converted ``.npz``, told apart by content.
+
+    A zip archive is read with ``np.load(allow_pickle=False)``; anything else goes to the static
+    pickle decoder, which refuses whatever is not plain data. Either way the record passes
+    :func:`check_record`. A demonstration file of this project is refused: it is converted already.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as handle:
+            magic = handle.read(len(_ZIP_MAGIC))
+    except OSError as error:
+        raise ScdmFormatError(f"{path}: cannot read the file: {error}") from None
+    if magic != _ZIP_MAGIC:
+        return read_scdm_trajectory(path)
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            record = {key: archive[key] for key in archive.files}
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as error:
+        raise ScdmFormatError(f"{path}: not a readable .npz file (truncated or corrupt?): {error}") from None
+    if "format" in record:
+        raise ScdmFormatError(f"{path}: already a converted demonstration (format {str(record['format'])!r})")
+    check_record(path, record)
+    return record

@@ -5,6 +5,11 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from dexterity.coupling import check_beta
+from dexterity.planning.sampling import INTERPOLATIONS
+
 SCHEDULES = ("linear", "constant")
 METHODS = ("topdm", "mppi")
 
@@ -47,6 +52,32 @@ class PlannerConfig:
     """MPPI temperature of the weights exp(kappa R)."""
     mask_after_termination: bool = False
     """Ignore rewards after a rollout terminates (Humanoid)."""
+    # ---- sample-efficiency options of post-2021 sampling MPC (TOPDM only; all off by default)
+    noise_exponent: float = 0.0
+    """Power-law exponent of the noise along the horizon (iCEM): 0 white (the paper), 2-3.5 smooth.
+    With an exponent, sparse noise (f_n < 1) picks whole action dimensions, not single entries."""
+    knots: int = 0
+    """Decision variables per action dimension along the horizon (MuJoCo MPC splines); 0 = one per step."""
+    interpolation: str = "linear"
+    """How actions between knots are made: "zero" (hold), "linear", "cubic" (Hermite)."""
+    population_decay: float = 1.0
+    """iCEM's gamma: iteration i rolls out N_t / gamma^i sequences (at least two per elite)."""
+    keep_elites: int = 0
+    """Elites of the last plan, shifted by one step, that seed the next plan's carried population
+    (iCEM's shift-elites; with few iterations per step the search continues across steps)."""
+    noise_decay: float = 1.0
+    """sigma_n is multiplied by this after every iteration of a plan (annealing, DIAL-MPC)."""
+    horizon_noise_growth: float = 0.0
+    """sigma_n grows linearly along the horizon to (1 + this) times at its end (DIAL-MPC)."""
+    explore_frac: float = 0.0
+    """Fraction of perturbed sequences drawn wide (sigma_i, dense) instead of narrow (MuJoCo MPC)."""
+    patience: int = 0
+    """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
+    stop_when_held: bool = False
+    """Stop a plan's iterations once its best rollout succeeds at every step of the horizon."""
+    budget_bank: bool = False
+    """Iterations saved by stopping early are banked; a plan still improving at the end of its
+    schedule spends up to as many again from the bank (needs patience to know it is improving)."""
     name: str = field(default="custom", compare=False)
 
     def __post_init__(self) -> None:
@@ -58,15 +89,18 @@ class PlannerConfig:
         for name in ("horizon", "iterations", "population"):
             if getattr(self, name) < 1:
                 problems.append(f"{name} must be at least 1, got {getattr(self, name)}")
-        for name in ("elite_frac", "beta", "noise_frac", "carry_frac", "forget_frac"):
+        for name in ("elite_frac", "noise_frac", "carry_frac", "forget_frac"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 problems.append(f"{name} must lie in [0, 1], got {value}")
-        if self.beta == 0.0:
-            problems.append("beta 0 would ignore every planned action; use (0, 1]")
+        try:
+            check_beta(self.beta)
+        except ValueError as error:
+            problems.append(str(error))
         for name in ("sigma_init", "sigma_noise", "tau_scaler", "kappa"):
             if getattr(self, name) <= 0:
                 problems.append(f"{name} must be positive, got {getattr(self, name)}")
+        problems += self._sample_efficiency_problems()
         if self.method == "topdm" and not problems:
             if self.carry_over:
                 populations = [
@@ -87,6 +121,53 @@ class PlannerConfig:
         if problems:
             raise ValueError("invalid planner configuration: " + "; ".join(problems))
 
+    def _sample_efficiency_problems(self) -> list[str]:
+        problems = []
+        if self.interpolation not in INTERPOLATIONS:
+            problems.append(f"interpolation must be one of {', '.join(INTERPOLATIONS)}, got {self.interpolation!r}")
+        if self.knots < 0 or self.knots > self.horizon:
+            problems.append(f"knots must lie in [0, horizon {self.horizon}] (0 = one per step), got {self.knots}")
+        minimum_knots = {"zero": 1, "linear": 2, "cubic": 3}.get(self.interpolation, 1)
+        if 0 < self.knots < minimum_knots:
+            problems.append(f"{self.interpolation} interpolation needs {minimum_knots} knots or more, got {self.knots}")
+        if not 0.0 <= self.noise_exponent <= 5.0:
+            problems.append(f"noise_exponent must lie in [0, 5], got {self.noise_exponent}")
+        if self.population_decay < 1.0:
+            problems.append(f"population_decay must be at least 1 (populations shrink), got {self.population_decay}")
+        if not 0.0 < self.noise_decay <= 1.0:
+            problems.append(f"noise_decay must lie in (0, 1], got {self.noise_decay}")
+        if self.horizon_noise_growth < 0:
+            problems.append(f"horizon_noise_growth must be non-negative, got {self.horizon_noise_growth}")
+        if not 0.0 <= self.explore_frac <= 1.0:
+            problems.append(f"explore_frac must lie in [0, 1], got {self.explore_frac}")
+        if self.patience < 0 or self.keep_elites < 0:
+            problems.append("patience and keep_elites must be non-negative")
+        if self.budget_bank and self.patience == 0:
+            problems.append("budget_bank needs patience > 0: without it no plan stops early to save iterations")
+        if self.method == "mppi" and self.uses_sample_efficiency_options:
+            problems.append("the sample-efficiency options apply to TOPDM only; MPPI stays the paper's baseline")
+        if self.keep_elites and not self.carry_over:
+            problems.append("keep_elites seeds the carried population: it needs carry_over")
+        elif self.keep_elites > max(round(self.elite_frac * round(self.carry_frac * self.population)), 1):
+            problems.append(f"keep_elites {self.keep_elites} exceeds the elites of the carried population")
+        return problems
+
+    @property
+    def uses_sample_efficiency_options(self) -> bool:
+        """Whether any option beyond the paper's is switched on (the planner then takes its general path)."""
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        return any(getattr(self, name) != defaults[name] for name in SAMPLE_EFFICIENCY if name != "interpolation")
+
+    def record(self) -> dict:
+        """The settings a demonstration stores: every field, except the sample-efficiency options
+        left at their defaults, so files of the paper's presets read as they always have."""
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        return {
+            name: value
+            for name, value in dataclasses.asdict(self).items()
+            if name not in SAMPLE_EFFICIENCY or value != defaults[name] or self.knots and name == "interpolation"
+        }
+
     def with_overrides(self, **overrides: object) -> PlannerConfig:
         """A copy with some fields changed; a misspelt field name is an error, not ignored."""
         known = {f.name for f in dataclasses.fields(self)}
@@ -99,6 +180,25 @@ class PlannerConfig:
         if self.horizon > episode_steps:
             raise ValueError(f"horizon {self.horizon} is longer than the episode ({episode_steps} steps)")
 
+    def population_at(self, initial: int, iteration: int) -> int:
+        """Rows a population that started with ``initial`` rolls out at ``iteration`` (iCEM's decay),
+        never fewer than two per elite."""
+        if self.population_decay == 1.0:
+            return initial
+        return max(round(initial / self.population_decay**iteration), 2 * round(self.elite_frac * initial))
+
+    def nominal_sim_steps(self, episode_steps: int) -> int:
+        """Environment steps an episode simulates when no plan stops early: sum_t N_i(t) N_t tau."""
+        carried = round(self.carry_frac * self.population) if self.carry_over else 0
+        total = 0
+        for t in range(episode_steps):
+            parts = [self.population] if t == 0 or not carried else [carried, self.population - carried]
+            rows = sum(
+                self.population_at(p, i) for p in parts if p for i in range(self.iterations_at(t, episode_steps))
+            )
+            total += rows * self.horizon
+        return total
+
     def iterations_at(self, t: int, episode_steps: int) -> int:
         """N_i(t): the public code's linear schedule, or the constant N_i."""
         if self.schedule == "constant":
@@ -108,6 +208,21 @@ class PlannerConfig:
         y0 = int(2 * (self.iterations * episode_steps - min_it * episode_steps) / half)
         return max(int(max(min_it + y0 - (y0 / half) * t, 1)), min_it, 1)
 
+
+SAMPLE_EFFICIENCY = (
+    "noise_exponent",
+    "knots",
+    "interpolation",
+    "population_decay",
+    "keep_elites",
+    "noise_decay",
+    "horizon_noise_growth",
+    "explore_frac",
+    "patience",
+    "stop_when_held",
+    "budget_bank",
+)
+"""The fields that are not the paper's; a config with all of them at their defaults plans as before."""
 
 PAPER = PlannerConfig(name="paper")
 PRESETS: dict[str, PlannerConfig] = {
@@ -127,6 +242,19 @@ PRESETS: dict[str, PlannerConfig] = {
     ),
     # a 2-core laptop: 1/25 of the paper's rollouts (about 0.8M environment steps per 50-step episode)
     "quick": PAPER.with_overrides(horizon=10, iterations=8, population=200, name="quick"),
+    # sample-efficient TOPDM: a 20-step horizon over 5 cubic knots, coloured noise, elites carried
+    # across control steps and few iterations per step (population set by the budget)
+    "lean": PAPER.with_overrides(
+        horizon=20,
+        iterations=4,
+        population=120,
+        elite_frac=0.1,
+        knots=5,
+        interpolation="cubic",
+        noise_exponent=2.0,
+        keep_elites=4,
+        name="lean",
+    ),
     # ablations of section 5.3: modification 1 only; 1 + 2; all three (= paper)
     "ablation-mod1": PAPER.with_overrides(carry_over=False, noise_frac=1.0, name="ablation-mod1"),
     "ablation-mod12": PAPER.with_overrides(noise_frac=1.0, name="ablation-mod12"),
@@ -140,6 +268,39 @@ PRESETS: dict[str, PlannerConfig] = {
         iterations=1, schedule="constant", carry_over=False, name="random-shooting"
     ),
 }
+
+
+def scaled_to_budget(config: PlannerConfig, sim_steps: float, episode_steps: int) -> PlannerConfig:
+    """``config`` with the population that brings an episode closest to ``sim_steps`` simulated
+    environment steps (everything else unchanged), named ``{name}@{budget}`` (``quick@0.5M``).
+
+    Scaling the population keeps the horizon and the iteration schedule, the two settings that
+    decide what a plan can see and how far it is optimised, as they were tuned. Below the smallest
+    population that keeps an elite, that population is taken (the budget is then exceeded; what
+    an episode simulated is recorded in its demonstration either way).
+    """
+    # steps grow (about) in proportion to the population: search valid populations near the ratio
+    estimate = config.population * sim_steps / config.nominal_sim_steps(episode_steps)
+    best, best_error = None, np.inf
+    population, last = max(2, int(0.8 * estimate)), int(1.2 * estimate) + 2
+    while population <= last or (best is None and population <= 100_000):
+        try:
+            candidate = config.with_overrides(population=population)
+        except ValueError:  # too few rows for the elites, or elites that do not divide them
+            population += 1
+            continue
+        error = abs(candidate.nominal_sim_steps(episode_steps) - sim_steps)
+        if error < best_error:
+            best, best_error = candidate, error
+        population += 1
+    if best is None:
+        raise ValueError(f"no population brings {config.name} to {sim_steps:g} steps per episode")
+    return best.with_overrides(name=f"{config.name.split('@')[0]}@{budget_label(sim_steps)}")
+
+
+def budget_label(sim_steps: float) -> str:
+    """``500000`` -> ``"0.5M"``."""
+    return f"{sim_steps / 1e6:g}M"
 
 
 def preset(name: str, /, **overrides: object) -> PlannerConfig:

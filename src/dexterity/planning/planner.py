@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dexterity.coupling import couple_sequence
 from dexterity.planning.config import PlannerConfig
+from dexterity.planning.sampling import coloured_noise, interpolation_matrix, shift_matrix
 from dexterity.sim.rollout import RolloutEngine
 from dexterity.sim.state import Snapshot
 
@@ -31,15 +33,11 @@ class PlanStats:
 def couple(means: np.ndarray, previous: np.ndarray, beta: float) -> np.ndarray:
     """Coupled actions ``a_s = beta mu_s + (1 - beta) a_{s-1}`` for ``means (N, tau, nu)``.
 
-    ``previous (N, nu)`` is each row's action before the sequence; a row whose previous action
-    is all zero (the episode's start, or forgotten) starts uncoupled: ``a_0 = mu_0``.
+    ``previous (N, nu)`` is each row's action before the sequence. The planner zeroes it where a
+    row has none (the episode's start, or forgotten), so exactly the rows with a nonzero previous
+    action are coupled to it; the others start uncoupled, ``a_0 = mu_0`` (:mod:`dexterity.coupling`).
     """
-    actions = np.empty_like(means)
-    has_previous = np.any(previous != 0.0, axis=-1, keepdims=True)
-    actions[:, 0] = np.where(has_previous, beta * means[:, 0] + (1.0 - beta) * previous, means[:, 0])
-    for s in range(1, means.shape[1]):
-        actions[:, s] = beta * means[:, s] + (1.0 - beta) * actions[:, s - 1]
-    return actions
+    return couple_sequence(means, previous, np.any(previous != 0.0, axis=-1), beta)
 
 
 def step_weights(horizon: int, tau_scaler: float) -> np.ndarray:
@@ -68,7 +66,13 @@ def scores(
 
 
 class Planner:
-    """Plans one episode with TOPDM or MPPI (``config.method``) on a :class:`RolloutEngine`."""
+    """Plans one episode with TOPDM or MPPI (``config.method``) on a :class:`RolloutEngine`.
+
+    The search runs over decision variables ``z`` of shape ``(knots, nu)`` (one knot per step
+    unless ``config.knots``), expanded to per-step means by the interpolation matrix. With every
+    sample-efficiency option off this is the paper's TOPDM, drawing the same random numbers in the
+    same order, so the paper's presets plan exactly the demonstrations they planned before.
+    """
 
     def __init__(self, config: PlannerConfig, engine: RolloutEngine, episode_steps: int, rng: np.random.Generator):
         config.check_episode(episode_steps)
@@ -77,21 +81,32 @@ class Planner:
         self.episode_steps = episode_steps
         self.rng = rng
         self.nu = engine.task.model.nu
-        self.previous_best: np.ndarray | None = None  # (tau, nu) means of the last plan's best
+        self.knots = config.knots or config.horizon
+        kind = config.interpolation if config.knots else "zero"  # one knot per step: a plain shift
+        self._expand = interpolation_matrix(self.knots, config.horizon, kind) if config.knots else None
+        self._shift, self._beyond = shift_matrix(self.knots, config.horizon, kind)
+        self._horizon_scale = 1.0 + config.horizon_noise_growth * np.linspace(0.0, 1.0, self.knots)[:, None]
+        self.previous_best: np.ndarray | None = None  # (knots, nu) decision variables of the last plan's best
+        self.previous_elites: np.ndarray | None = None  # (keep_elites, knots, nu) of the last plan's final population
         self.previous_action = np.zeros(self.nu)  # the action executed last
+        self.bank = 0  # iterations saved by earlier plans (budget_bank)
 
     # ---------------------------------------------------------------- checkpointing
     def state_dict(self) -> dict:
         return {
             "previous_best": None if self.previous_best is None else self.previous_best.copy(),
+            "previous_elites": None if self.previous_elites is None else self.previous_elites.copy(),
             "previous_action": self.previous_action.copy(),
+            "bank": self.bank,
             "rng": self.rng.bit_generator.state,
         }
 
     def load_state_dict(self, state: dict) -> None:
-        best = state["previous_best"]
+        best, elites = state["previous_best"], state.get("previous_elites")
         self.previous_best = None if best is None else np.array(best, dtype=np.float64)
+        self.previous_elites = None if elites is None else np.array(elites, dtype=np.float64)
         self.previous_action = np.array(state["previous_action"], dtype=np.float64)
+        self.bank = int(state.get("bank", 0))
         self.rng.bit_generator.state = state["rng"]
 
     # ---------------------------------------------------------------- planning
@@ -99,96 +114,146 @@ class Planner:
         """The action to execute in ``snapshot`` at control step ``t``, and what it cost."""
         start = time.perf_counter()
         self._rollout_seconds = 0.0
+        self._simulated = 0
         iterations = self.config.iterations_at(t, self.episode_steps)
         if self.config.method == "topdm":
-            action, best_means, best_scores = self._topdm(snapshot, iterations)
+            action, best_z, best_scores = self._topdm(snapshot, iterations)
         else:
-            action, best_means, best_scores = self._mppi(snapshot, iterations)
-        self.previous_best = best_means
+            action, best_z, best_scores = self._mppi(snapshot, iterations)
+        self.previous_best = best_z
         self.previous_action = action
         stats = PlanStats(
             best_scores=best_scores,
-            iterations=iterations,
-            simulated_steps=iterations * self.config.population * self.config.horizon,
+            iterations=len(best_scores),
+            simulated_steps=self._simulated,
             seconds=time.perf_counter() - start,
             rollout_seconds=self._rollout_seconds,
         )
         return action, stats
 
-    def _evaluate(self, snapshot: Snapshot, means: np.ndarray, previous: np.ndarray):
+    def _evaluate(self, snapshot: Snapshot, z: np.ndarray, previous: np.ndarray):
+        # a cubic spline can overshoot its knots: actions stay in [-1, 1] like every other plan's
+        means = z if self._expand is None else np.clip(np.einsum("hk,nku->nhu", self._expand, z), -1.0, 1.0)
         actions = couple(means, previous, self.config.beta)
         start = time.perf_counter()
         result = self.engine.rollout(snapshot, actions)
         self._rollout_seconds += time.perf_counter() - start
-        return actions, scores(result.rewards, result.success, result.diverged, self.config, result.terminated)
+        self._simulated += actions.shape[0] * actions.shape[1]
+        row_scores = scores(result.rewards, result.success, result.diverged, self.config, result.terminated)
+        return actions, row_scores, result.success
 
-    def _sparse_noise(self, means: np.ndarray) -> np.ndarray:
-        """Each entry gets ``sigma_n N(0,1)`` with probability ``f_n`` (modification 3)."""
-        noise = self.config.sigma_noise * self.rng.standard_normal(means.shape)
-        if self.config.noise_frac < 1.0:
-            noise *= self.rng.random(means.shape) < self.config.noise_frac
-        return np.clip(means + noise, -1.0, 1.0)
+    def _noise(self, shape: tuple[int, ...]) -> np.ndarray:
+        """Unit Gaussian noise over ``(rows, knots, nu)``, white or coloured along the knots."""
+        if self.config.noise_exponent == 0.0:
+            return self.rng.standard_normal(shape)
+        rows, knots, nu = shape
+        return coloured_noise(self.rng, (rows, nu, knots), self.config.noise_exponent).transpose(0, 2, 1)
 
-    def _initial_means(self) -> tuple[np.ndarray, int]:
-        """Fresh means, with the carried-over rows first; returns the number carried."""
+    def _perturb(self, z: np.ndarray, iteration: int = 0, knots: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Sparse noise (modification 3): each entry gets ``sigma_n N(0,1)`` with probability ``f_n``.
+
+        With coloured noise the choice is per action dimension, so a perturbation stays smooth in
+        time; ``noise_decay``, ``horizon_noise_growth`` and ``explore_frac`` shape its scale.
+        ``knots`` says which of the horizon's knots ``z`` holds (all of them unless carried over).
+        """
         c = self.config
-        means = np.clip(c.sigma_init * self.rng.standard_normal((c.population, c.horizon, self.nu)), -1.0, 1.0)
+        sigma = c.sigma_noise * c.noise_decay**iteration
+        if c.horizon_noise_growth:
+            sigma = sigma * self._horizon_scale[knots]
+        noise = sigma * self._noise(z.shape)
+        if c.noise_frac < 1.0:
+            mask_shape = z.shape if c.noise_exponent == 0.0 else (z.shape[0], 1, z.shape[2])
+            noise *= self.rng.random(mask_shape) < c.noise_frac
+        if c.explore_frac:
+            wide = self.rng.random(z.shape[0]) < c.explore_frac
+            noise[wide] = c.sigma_init * self._noise((int(wide.sum()), *z.shape[1:]))
+        return np.clip(z + noise, -1.0, 1.0)
+
+    def _initial_populations(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(z, previous action)`` of the carried population (if any) and the fresh one."""
+        c = self.config
+        z = np.clip(c.sigma_init * self._noise((c.population, self.knots, self.nu)), -1.0, 1.0)
         carried = 0
         if c.carry_over and self.previous_best is not None:
             carried = round(c.carry_frac * c.population)
             if carried:
-                means[:carried, :-1] = self._sparse_noise(
-                    np.broadcast_to(self.previous_best[1:], (carried, c.horizon - 1, self.nu))
-                )
-        return means, carried
+                z[:carried] = self._carried(z[:carried])
+        previous = np.broadcast_to(self.previous_action, (c.population, self.nu)).copy()
+        if c.forget_frac > 0:
+            previous[self.rng.random(c.population) < c.forget_frac] = 0.0
+        return [(z[rows], previous[rows]) for rows in (slice(0, carried), slice(carried, None)) if len(z[rows])]
 
-    def _initial_previous(self) -> np.ndarray:
-        previous = np.broadcast_to(self.previous_action, (self.config.population, self.nu)).copy()
-        if self.config.forget_frac > 0:
-            previous[self.rng.random(self.config.population) < self.config.forget_frac] = 0.0
-        return previous
+    def _carried(self, fresh: np.ndarray) -> np.ndarray:
+        """Rows warm-started from the last plan shifted by one step; knots past its horizon stay fresh.
+
+        With ``keep_elites`` the rows cycle over the last plan's elites, each kept once unperturbed;
+        otherwise every row is a perturbed copy of the best (the paper's modification 2).
+        """
+        keep = self.config.keep_elites and self.previous_elites is not None
+        parents = self.previous_elites if keep else self.previous_best[None]
+        shifted = np.einsum("jk,pku->pju", self._shift, parents)[:, ~self._beyond]
+        rows = np.resize(np.arange(len(parents)), len(fresh))
+        out = fresh.copy()
+        start = len(parents) if keep else 0
+        out[:, ~self._beyond] = shifted[rows]
+        out[start:, ~self._beyond] = self._perturb(out[start:, ~self._beyond], 0, ~self._beyond)
+        return out
 
     def _topdm(self, snapshot: Snapshot, iterations: int):
         c = self.config
-        means, carried = self._initial_means()
-        previous = self._initial_previous()
-        populations = [p for p in (np.arange(carried), np.arange(carried, c.population)) if len(p)]
-        best_score, best_row, history = -np.inf, None, np.empty(iterations)
-        for it in range(iterations):
-            actions, row_scores = self._evaluate(snapshot, means, previous)
+        populations = self._initial_populations()
+        initial_sizes = [len(z) for z, _ in populations]
+        n_elites = [round(c.elite_frac * size) for size in initial_sizes]
+        extra = min(self.bank, iterations) if c.budget_bank else 0
+        best_score, best_row, history, stale = -np.inf, None, [], 0
+        while True:
+            z, previous = (np.concatenate(parts) for parts in zip(*populations))
+            actions, row_scores, success = self._evaluate(snapshot, z, previous)
             top = int(np.argmax(row_scores))
+            stale += 1
             if row_scores[top] > best_score:
-                best_score, best_row = row_scores[top], (means[top].copy(), actions[top].copy())
-            history[it] = best_score
-            if it == iterations - 1:
+                best_score, best_row, stale = row_scores[top], (z[top].copy(), actions[top].copy(), success[top]), 0
+            history.append(best_score)
+            done = len(history)
+            if c.patience and stale >= c.patience:
                 break
-            for rows in populations:  # ranked and refilled separately, sharing one global best
-                n_elite = round(c.elite_frac * len(rows))
-                elites = rows[np.argsort(-row_scores[rows], kind="stable")[:n_elite]]
-                copies = np.tile(elites, len(rows) // n_elite)
-                new_means, new_previous = means[copies], previous[copies]
-                new_means[n_elite:] = self._sparse_noise(new_means[n_elite:])
-                means[rows], previous[rows] = new_means, new_previous
+            if c.stop_when_held and best_row is not None and np.all(best_row[2] > 0):
+                break
+            if done >= iterations + (extra if stale == 0 else 0):  # the bank extends only a plan still improving
+                break
+            offset, refilled = 0, []
+            for (part_z, part_previous), initial, n_elite in zip(populations, initial_sizes, n_elites):
+                part_scores = row_scores[offset : offset + len(part_z)]
+                offset += len(part_z)
+                elites = np.argsort(-part_scores, kind="stable")[:n_elite]
+                copies = np.resize(elites, c.population_at(initial, done))
+                new_z, new_previous = part_z[copies], part_previous[copies]
+                new_z[n_elite:] = self._perturb(new_z[n_elite:], done)
+                refilled.append((new_z, new_previous))
+            populations = refilled
         if best_row is None:
             raise RuntimeError("every rollout diverged: the simulation is unstable from this state")
-        best_means, best_actions = best_row
-        return best_actions[0].copy(), best_means, history
+        if c.budget_bank:
+            self.bank += iterations - len(history)
+        if c.keep_elites:
+            self.previous_elites = z[np.argsort(-row_scores, kind="stable")[: c.keep_elites]].copy()
+        best_z, best_actions, _ = best_row
+        return best_actions[0].copy(), best_z, np.array(history)
 
     def _mppi(self, snapshot: Snapshot, iterations: int):
         c = self.config
-        means, _ = self._initial_means()
-        previous = self._initial_previous()
-        best_score, history, mean = -np.inf, np.empty(iterations), means[0]
+        z, previous = (np.concatenate(parts) for parts in zip(*self._initial_populations()))
+        best_score, history, mean = -np.inf, np.empty(iterations), z[0]
         for it in range(iterations):
-            _, row_scores = self._evaluate(snapshot, means, previous)
+            _, row_scores, _ = self._evaluate(snapshot, z, previous)
             best_score = max(best_score, float(np.max(row_scores)))
             history[it] = best_score
             finite = np.isfinite(row_scores)
             if not finite.any():
                 raise RuntimeError("every rollout diverged: the simulation is unstable from this state")
             weights = np.where(finite, np.exp(c.kappa * (row_scores - np.max(row_scores[finite]))), 0.0)
-            mean = np.tensordot(weights / weights.sum(), means, axes=1)
+            mean = np.tensordot(weights / weights.sum(), z, axes=1)
             if it < iterations - 1:
-                means = self._sparse_noise(np.broadcast_to(mean, means.shape))
+                z = self._perturb(np.broadcast_to(mean, z.shape))
         action = couple(mean[None], self.previous_action[None], c.beta)[0, 0]
         return action, mean, history

@@ -9,7 +9,6 @@ a killed or interrupted run resumes to exactly the demonstration an uninterrupte
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 from pathlib import Path
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from dexterity.data.demonstration import Demonstration, DemonstrationError, load_arrays, load_demonstration
+from dexterity.data.demonstration import Demonstration, DemonstrationError, load_demonstration
 from dexterity.envs.registry import OTHER_PLANNING_ENVS, make_planning_env, task_spec
 from dexterity.planning.config import PlannerConfig
 from dexterity.planning.planner import Planner
@@ -28,7 +27,6 @@ from dexterity.sim.state import Snapshot, read_state, state_size
 # episode lengths the paper plans and evaluates over
 PAPER_EPISODE_STEPS = {"manipulate": 75, "pen_spin": 250}
 TWO_HAND_EPISODE_STEPS = 50
-CHECKPOINT_KEY = "checkpoint_planner"
 
 
 def paper_episode_steps(env_id: str) -> int:
@@ -66,7 +64,7 @@ def plan_episode(
         initial_state=read_state(model, env.data),
         goal=env.goal,
         layout=np.array([model.nq, model.nv, model.nu, state_size(model)]),
-        config={**dataclasses.asdict(config), "episode_steps": steps},
+        config={**config.record(), "episode_steps": steps},
         versions=library_versions(),
     )
     engine = RolloutEngine(env.task, chunk=min(config.population, 1024), nthread=nthread)
@@ -114,24 +112,26 @@ def _terminal(env) -> bool:
 
 
 def _save_checkpoint(path: Path, demo: Demonstration, planner: Planner) -> None:
+    """The demonstration so far with the planner's state in its ``checkpoint_*`` keys, in one write."""
     state = planner.state_dict()
-    extra = {
-        CHECKPOINT_KEY: np.array(
-            json.dumps(
-                {
-                    "previous_action": state["previous_action"].tolist(),
-                    "has_best": state["previous_best"] is not None,
-                    "rng": state["rng"],
-                }
-            )
-        ),
+    meta = {
+        "previous_action": state["previous_action"].tolist(),
+        "has_best": state["previous_best"] is not None,
+        "has_elites": state["previous_elites"] is not None,
+        "bank": state["bank"],
+        "rng": state["rng"],
+    }
+    demo.checkpoint = {
+        "checkpoint_planner": np.array(json.dumps(meta)),
         "checkpoint_previous_best": np.zeros((0,)) if state["previous_best"] is None else state["previous_best"],
     }
-    demo.save(path, extra)
+    if state["previous_elites"] is not None:
+        demo.checkpoint["checkpoint_previous_elites"] = state["previous_elites"]
+    demo.save(path)
 
 
 def _resume(path: Path, fresh: Demonstration, planner: Planner) -> Demonstration:
-    arrays = load_arrays(path)
+    """The stored run, read once and checked to be this one; the planner takes its saved state."""
     stored = load_demonstration(path)
     for name in ("env_id", "seed"):
         if getattr(stored, name) != getattr(fresh, name):
@@ -142,12 +142,14 @@ def _resume(path: Path, fresh: Demonstration, planner: Planner) -> Demonstration
         raise DemonstrationError(f"{path}: checkpoint was made with another planner configuration")
     if not np.array_equal(stored.initial_state, fresh.initial_state) or not np.array_equal(stored.goal, fresh.goal):
         raise DemonstrationError(f"{path}: checkpoint starts from another state than this seed's reset")
-    if stored.steps and CHECKPOINT_KEY in arrays:
-        meta = json.loads(str(arrays[CHECKPOINT_KEY]))
+    if stored.steps and stored.checkpoint:
+        meta = json.loads(str(stored.checkpoint["checkpoint_planner"]))
         planner.load_state_dict(
             {
                 "previous_action": meta["previous_action"],
-                "previous_best": arrays["checkpoint_previous_best"] if meta["has_best"] else None,
+                "previous_best": stored.checkpoint["checkpoint_previous_best"] if meta["has_best"] else None,
+                "previous_elites": stored.checkpoint.get("checkpoint_previous_elites"),
+                "bank": meta.get("bank", 0),
                 "rng": meta["rng"],
             }
         )

@@ -1,0 +1,73 @@
+"""The planner state a run's file carries: declared by the format, validated, read once on resume."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dexterity.data.demonstration import DemonstrationError, load_demonstration
+from dexterity.planning import planner as planner_module
+from dexterity.planning.config import preset
+from dexterity.planning.runner import plan_episode
+
+# every option that adds planner state: kept elites (arrays) and the iteration bank (a number)
+LEAN = preset("lean", horizon=3, knots=3, population=40, iterations=2, patience=1, budget_bank=True)
+STEPS = 4
+
+
+def test_a_run_with_kept_elites_and_a_bank_resumes_to_the_same_demonstration(tmp_path, monkeypatch):
+    uninterrupted = plan_episode("EggCatchOverarm-v0", LEAN, seed=1, episode_steps=STEPS, progress=False, nthread=1)
+    checkpoint = tmp_path / "run.npz"
+    original = planner_module.Planner.plan
+
+    def interrupt_at_step_2(self, snapshot, t):
+        if t == 2:
+            raise KeyboardInterrupt
+        return original(self, snapshot, t)
+
+    monkeypatch.setattr(planner_module.Planner, "plan", interrupt_at_step_2)
+    with pytest.raises(KeyboardInterrupt):
+        plan_episode("EggCatchOverarm-v0", LEAN, 1, STEPS, checkpoint, nthread=1, progress=False)
+    partial = load_demonstration(checkpoint)
+    assert partial.steps == 2 and partial.checkpoint["checkpoint_previous_elites"].shape == (LEAN.keep_elites, 3, 52)
+    monkeypatch.setattr(planner_module.Planner, "plan", original)
+    resumed = plan_episode("EggCatchOverarm-v0", LEAN, 1, STEPS, checkpoint, nthread=1, progress=False)
+    np.testing.assert_array_equal(resumed.actions, uninterrupted.actions)
+    np.testing.assert_array_equal(resumed.plan_sim_steps, uninterrupted.plan_sim_steps)
+
+
+@pytest.fixture()
+def checkpoint_file(tmp_path):
+    path = tmp_path / "run.npz"
+    plan_episode("EggHandOver-v0", LEAN, 0, 3, path, nthread=1, progress=False)
+    return path
+
+
+def rewrite(path, **changes):
+    with np.load(path) as archive:
+        arrays = {key: archive[key] for key in archive.files}
+    arrays.update(changes)
+    for key in [k for k, v in changes.items() if v is None]:
+        del arrays[key]
+    np.savez(path, **arrays)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"checkpoint_planner": np.array("{not json")}, "not valid JSON"),
+        ({"checkpoint_planner": np.array(json.dumps({"rng": {}}))}, "must hold previous_action"),
+        ({"checkpoint_previous_best": np.full((3, 40), np.nan)}, "finite"),
+        ({"checkpoint_previous_best": np.zeros((3, 7))}, r"not \(knots, 40\)"),
+        ({"checkpoint_previous_elites": None}, "against has_elites"),
+        ({"checkpoint_planner": None}, "needs both"),
+        ({"planner_notes": np.array("hello")}, "planner_notes that format version 1 does not define"),
+    ],
+)
+def test_a_damaged_checkpoint_is_refused_naming_the_field(checkpoint_file, changes, message):
+    rewrite(checkpoint_file, **changes)
+    with pytest.raises(DemonstrationError, match=message) as error:
+        load_demonstration(checkpoint_file)
+    assert str(checkpoint_file) in str(error.value)

@@ -1,0 +1,181 @@
+"""The sample-efficiency options: each changes what it says and nothing else."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from dexterity.planning.config import PRESETS, SAMPLE_EFFICIENCY, PlannerConfig, preset, scaled_to_budget
+from dexterity.planning.planner import Planner
+from dexterity.planning.runner import plan_episode
+from dexterity.sim.rollout import RolloutResult
+from dexterity.sim.state import Snapshot
+from test_planner import closed_loop
+
+NU = 3
+SNAPSHOT = Snapshot(np.zeros(4), np.zeros(3), 0)
+
+
+class ScriptedEngine:
+    """Rollouts whose reward and success a test decides, recording how many rows each call had."""
+
+    def __init__(self, reward=lambda call, actions: 0.0, success=0.0):
+        self.task = SimpleNamespace(model=SimpleNamespace(nu=NU))
+        self.reward, self.success, self.rows = reward, success, []
+
+    def rollout(self, snapshot, actions):
+        n, horizon, _ = actions.shape
+        self.rows.append(n)
+        rewards = np.broadcast_to(
+            np.asarray(self.reward(len(self.rows), actions), dtype=float).reshape(-1, 1), (n, horizon)
+        )
+        zeros = np.zeros((n, horizon))
+        return RolloutResult(rewards.copy(), zeros + self.success, zeros > 0, np.zeros(n, dtype=bool))
+
+
+def planner(engine, **settings) -> Planner:
+    config = preset("paper", horizon=4, population=40, elite_frac=0.1, schedule="constant", **settings)
+    return Planner(config, engine, 10, np.random.default_rng(0))
+
+
+def test_population_decays_per_iteration_down_to_two_per_elite():
+    engine = ScriptedEngine(reward=lambda call, actions: -np.abs(actions).sum(axis=(1, 2)))
+    _, stats = planner(engine, iterations=4, population_decay=2.0).plan(SNAPSHOT, 0)
+    assert engine.rows == [40, 20, 10, 8]  # 40 / 2^i, never below 2 x 4 elites
+    assert stats.simulated_steps == (40 + 20 + 10 + 8) * 4
+
+
+def test_nominal_budget_counts_what_an_episode_simulates():
+    config = preset("lean", horizon=3, knots=3, population=40, iterations=2, population_decay=1.5)
+    demo = plan_episode("EggHandOver-v0", config, seed=0, episode_steps=5, progress=False, nthread=1)
+    assert sum(demo.plan_sim_steps) == config.nominal_sim_steps(5)
+
+
+def test_scaling_to_a_budget_changes_only_the_population():
+    quick = preset("quick")
+    scaled = scaled_to_budget(quick, 0.5e6, 50)
+    # quick plans 792,000 steps with 200 rollouts, so 0.5M steps take about 126
+    assert scaled.population == 126 and scaled.name == "quick@0.5M"
+    assert scaled.with_overrides(population=200, name="quick") == quick
+
+
+def test_patience_stops_a_plan_that_no_longer_improves():
+    engine = ScriptedEngine()  # every sequence scores the same
+    _, stats = planner(engine, iterations=10, patience=2).plan(SNAPSHOT, 0)
+    assert stats.iterations == 3 and len(engine.rows) == 3  # one improvement, then two without
+
+
+def test_a_plan_stops_once_its_best_rollout_holds_the_goal():
+    engine = ScriptedEngine(success=1.0)
+    _, stats = planner(engine, iterations=10, stop_when_held=True).plan(SNAPSHOT, 0)
+    assert stats.iterations == 1
+
+
+def test_saved_iterations_are_spent_by_a_plan_still_improving():
+    calls = {"score": 0.0}
+
+    def reward(call, actions):
+        return calls["score"] + call  # later calls score higher: the plan keeps improving
+
+    engine = ScriptedEngine()
+    p = planner(engine, iterations=6, patience=1, budget_bank=True)
+    _, first = p.plan(SNAPSHOT, 0)  # constant scores: stops after 2 of 6, banking 4
+    assert first.iterations == 2 and p.bank == 4
+    engine.reward = reward
+    _, second = p.plan(SNAPSHOT, 1)
+    assert second.iterations == 6 + 4 and p.bank == 0
+
+
+def test_kept_elites_start_the_next_plan_unperturbed_and_shifted():
+    engine = ScriptedEngine(reward=lambda call, actions: -np.abs(actions - 0.5).sum(axis=(1, 2)))
+    p = planner(engine, iterations=3, keep_elites=3, knots=3, interpolation="linear")
+    p.plan(SNAPSHOT, 0)
+    elites = p.previous_elites.copy()
+    assert elites.shape == (3, 3, NU)
+    carried = p._initial_populations()[0][0]
+    # knots at steps 0, 1.5, 3 move to 1, 2.5 (read off the old linear curve); the last knot is fresh
+    for row, elite in zip(carried[:3], elites):
+        for u in range(NU):
+            np.testing.assert_allclose(row[:2, u], np.interp([1.0, 2.5], [0.0, 1.5, 3.0], elite[:, u]))
+    shifted_parents = np.resize(np.arange(3), len(carried))[3:]
+    perturbed = ~np.isclose(carried[3:, :2], carried[shifted_parents, :2])
+    assert 0.15 < perturbed.mean() < 0.45  # the other rows are copies with sparse noise (f_n 0.3)
+
+
+@pytest.mark.parametrize(
+    ("settings", "expected_scale"),
+    [
+        ({"noise_decay": 0.5}, lambda iteration, knot: 0.1 * 0.5**iteration),
+        ({"horizon_noise_growth": 1.0}, lambda iteration, knot: 0.1 * (1 + knot / 3)),
+    ],
+)
+def test_noise_scale_anneals_over_iterations_and_grows_along_the_horizon(settings, expected_scale):
+    p = planner(ScriptedEngine(), sigma_noise=0.1, noise_frac=1.0, **settings)
+    for iteration in (0, 3):
+        noise = p._perturb(np.zeros((40_000, 4, NU)), iteration)
+        for knot in range(4):
+            assert noise[:, knot].std() == pytest.approx(expected_scale(iteration, knot), rel=0.03)
+
+
+def test_explore_fraction_draws_wide_samples():
+    p = planner(ScriptedEngine(), sigma_noise=0.01, sigma_init=0.2, noise_frac=1.0, explore_frac=0.25)
+    noise = p._perturb(np.zeros((20_000, 4, NU)))
+    wide = noise.std(axis=(1, 2)) > 0.05
+    assert wide.mean() == pytest.approx(0.25, abs=0.02)
+    assert noise[wide].std() == pytest.approx(0.2, rel=0.05) and noise[~wide].std() == pytest.approx(0.01, rel=0.05)
+
+
+def test_coloured_sparse_noise_picks_whole_action_dimensions():
+    p = planner(ScriptedEngine(), noise_exponent=2.0, noise_frac=0.3)
+    noise = p._perturb(np.zeros((2000, 4, NU)))
+    touched = np.abs(noise) > 0
+    assert np.all(touched.all(axis=1) | ~touched.any(axis=1))  # per (row, dimension): all steps or none
+    assert touched.any(axis=1).mean() == pytest.approx(0.3, abs=0.03)
+
+
+@pytest.mark.parametrize("interpolation", ["zero", "linear", "cubic"])
+def test_one_knot_per_step_plans_exactly_as_the_per_step_search(interpolation):
+    small = {"horizon": 5, "iterations": 4, "population": 60, "schedule": "constant"}
+    per_step = closed_loop(preset("paper", **small), 0)
+    knotted = closed_loop(preset("paper", knots=5, interpolation=interpolation, **small), 0)
+    np.testing.assert_array_equal(per_step[2], knotted[2])
+
+
+def test_options_are_off_in_every_preset_of_the_paper():
+    for name, config in PRESETS.items():
+        if name != "lean":
+            assert not config.uses_sample_efficiency_options, name
+            assert not set(config.record()) & set(SAMPLE_EFFICIENCY), name  # their files read as before
+    assert {"knots", "interpolation", "noise_exponent", "keep_elites"} <= set(PRESETS["lean"].record())
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        ({"knots": 30}, "knots must lie in"),
+        ({"knots": 2, "interpolation": "cubic"}, "needs 3 knots"),
+        ({"interpolation": "quintic"}, "interpolation must be one of"),
+        ({"noise_exponent": -1.0}, "noise_exponent"),
+        ({"population_decay": 0.5}, "population_decay must be at least 1"),
+        ({"noise_decay": 0.0}, "noise_decay"),
+        ({"explore_frac": 1.5}, "explore_frac"),
+        ({"budget_bank": True}, "budget_bank needs patience"),
+        ({"keep_elites": 3, "carry_over": False}, "needs carry_over"),
+        ({"keep_elites": 500}, "exceeds the elites"),
+        ({"method": "mppi", "knots": 4}, "apply to TOPDM only"),
+    ],
+)
+def test_impossible_option_settings_are_refused_with_the_reason(settings, message):
+    with pytest.raises(ValueError, match=message):
+        PlannerConfig(**settings)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_lean_plans_are_deterministic_at_any_thread_count(threads):
+    config = preset("lean", horizon=4, knots=3, population=40, iterations=2, patience=1, budget_bank=True)
+    reference = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=1)
+    demo = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=threads)
+    np.testing.assert_array_equal(demo.actions, reference.actions)
+    np.testing.assert_array_equal(demo.plan_sim_steps, reference.plan_sim_steps)
