@@ -10,6 +10,8 @@ import pytest
 
 pytest.importorskip("ray")
 
+from dexterity.data.demonstration import load_demonstration  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -34,9 +36,10 @@ def test_tiny_ablation_runs_every_method_once_and_resumes(tmp_path, capsys):
     assert all(row["episodes"] == 1 for row in summary["rows"])
     assert len({row["mean_sim_steps"] for row in summary["rows"]}) == 1  # an equal budget for every method
     assert (tmp_path / "summary.png").stat().st_size > 10_000
-    before = {f: f.stat().st_mtime_ns for f in files}
-    assert script.main(argv) == 0  # everything finished: nothing is planned again
-    assert {f: f.stat().st_mtime_ns for f in files} == before
+    # everything finished: nothing is planned again, so every file keeps the planning time it recorded
+    recorded = {f.name: load_demonstration(f).plan_seconds for f in files}
+    assert script.main(argv) == 0
+    assert {f.name: load_demonstration(f).plan_seconds for f in sorted(tmp_path.glob("*.npz"))} == recorded
 
 
 def test_the_quick_budget_reuses_the_quick_presets_runs():

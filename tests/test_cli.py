@@ -11,6 +11,7 @@ import pytest
 
 TINY = ["--set", "horizon=2", "--set", "iterations=2", "--set", "population=20", "--set", "elite_frac=0.1"]
 TINY_RUN = "EggHandOver-v0_quick+elite_frac=0.1+horizon=2+iterations=2+population=20"  # overrides name the files
+EGG_PLAN = ["plan", "EggHandOver-v0", *TINY, "--episodes", "2", "--episode-steps", "3", "--no-progress"]
 
 
 def dexterity(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -23,9 +24,7 @@ def dexterity(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
     out = tmp_path_factory.mktemp("plan")
-    result = dexterity(
-        "plan", "EggHandOver-v0", *TINY, "--episodes", "2", "--episode-steps", "3", "--out", str(out), "--no-progress"
-    )
+    result = dexterity(*EGG_PLAN, "--out", str(out))
     return out, result.stdout
 
 
@@ -36,13 +35,21 @@ def test_plan_writes_one_demonstration_per_episode_and_a_summary(planned):
     assert "EggHandOver-v0" in stdout and "/2" in stdout and "sim steps" in stdout
 
 
-def test_plan_again_resumes_finished_episodes_without_replanning(planned):
+def test_plan_again_resumes_finished_episodes_without_replanning(planned, monkeypatch, capsys):
+    from dexterity.cli import main
+    from dexterity.data.demonstration import load_demonstration
+    from dexterity.planning.planner import Planner
+
     out, _ = planned
-    before = {f: f.stat().st_mtime_ns for f in out.glob("*.npz")}
-    dexterity(
-        "plan", "EggHandOver-v0", *TINY, "--episodes", "2", "--episode-steps", "3", "--out", str(out), "--no-progress"
-    )
-    assert {f: f.stat().st_mtime_ns for f in out.glob("*.npz")} == before
+    recorded = {f.name: load_demonstration(f).plan_seconds for f in out.glob("*.npz")}
+
+    def must_not_plan(*args, **kwargs):
+        raise AssertionError("a finished episode was planned again")
+
+    monkeypatch.setattr(Planner, "plan", must_not_plan)
+    main([*EGG_PLAN, "--out", str(out)])
+    assert capsys.readouterr().out.count(" seed ") == 2
+    assert {f.name: load_demonstration(f).plan_seconds for f in out.glob("*.npz")} == recorded  # as they were
 
 
 def test_a_horizon_longer_than_the_episode_is_refused_before_any_run_starts(tmp_path):
@@ -134,6 +141,100 @@ def test_user_errors_exit_2_with_one_line(tmp_path):
         assert message in result.stderr and "Traceback" not in result.stderr
 
 
+# `dexterity` as a user without one optional module would run it: importing it fails as it does
+# where it is not installed (ModuleNotFoundError naming the package, also for `import it.sub`)
+WITHOUT_MODULE = """
+import sys
+absent = sys.argv[1]
+class Absent:
+    def find_spec(self, name, path=None, target=None):
+        if name == absent:
+            raise ModuleNotFoundError(f"No module named {absent!r}", name=absent)
+sys.meta_path.insert(0, Absent())
+from dexterity.cli import main
+main(sys.argv[2:])
+"""
+
+
+def one_line_error(result_or_stderr, *needles: str) -> None:
+    stderr = result_or_stderr if isinstance(result_or_stderr, str) else result_or_stderr.stderr
+    assert len(stderr.strip().splitlines()) == 1 and "Traceback" not in stderr, stderr
+    for needle in needles:
+        assert needle in stderr, (needle, stderr)
+
+
+@pytest.mark.parametrize(
+    ("module", "extra", "command"),
+    [
+        ("torch", "rl", ["train", "PenSpin-v0", "--steps", "10", "--out", "{tmp}/td3"]),
+        ("stable_baselines3", "rl", ["train", "PenSpin-v0", "--steps", "10", "--out", "{tmp}/td3"]),
+        ("matplotlib", "plot", ["evaluate", "{planned}", "--plot", "{tmp}/summary.png"]),
+        ("minari", "datasets", ["export-minari", "{planned}", "--dataset-id", "x/y-v0", "--data-path", "{tmp}"]),
+        ("ray", "cluster", ["plan", "EggHandOver-v0", *TINY, "--episode-steps", "3", "--ray", "--out", "{tmp}/runs"]),
+        pytest.param(
+            "imageio",
+            "video",
+            ["render", f"{{planned}}/{TINY_RUN}_seed0.npz", "-o", "{tmp}/x.gif", "--width", "64", "--height", "48"],
+            marks=pytest.mark.render,  # the frames are rendered before the video is written
+        ),
+    ],
+)
+def test_a_missing_optional_extra_is_one_line_naming_what_to_install(planned, tmp_path, module, extra, command):
+    out, _ = planned
+    args = [arg.format(tmp=tmp_path, planned=out) for arg in command]
+    result = subprocess.run(
+        [sys.executable, "-c", WITHOUT_MODULE, module, *args], capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 2, result.stderr
+    one_line_error(result, f"dexterity {args[0]}: error: ", f"pip install 'dexterity[{extra}]'")
+    if extra != "cluster":  # Ray's own message names the extra only
+        one_line_error(result, f"{module} is not installed")
+
+
+def test_no_opengl_for_rendering_is_one_line(planned, tmp_path, monkeypatch, capfd):
+    import mujoco
+
+    from dexterity.cli import main
+
+    def no_gl(*args, **kwargs):
+        raise RuntimeError("Attempt to call an undefined function OSMesaCreateContextExt")  # libOSMesa missing
+
+    monkeypatch.setattr(mujoco, "Renderer", no_gl)
+    out, _ = planned
+    with pytest.raises(SystemExit) as exit_info:
+        main(["render", str(out / f"{TINY_RUN}_seed0.npz"), "-o", str(tmp_path / "x.mp4")])
+    assert exit_info.value.code == 2
+    one_line_error(capfd.readouterr().err, "dexterity render: error: no OpenGL context", "install-system-deps.sh")
+    assert not (tmp_path / "x.mp4").exists()
+
+
+@pytest.mark.render
+@pytest.mark.parametrize("suffix", [".mp4", ".gif"])
+@pytest.mark.parametrize("where", ["under a regular file", "a read-only folder", "a folder"])
+def test_an_unwritable_video_path_is_one_line_naming_it(planned, tmp_path, capfd, where, suffix):
+    import os
+
+    from dexterity.cli import main
+
+    blocker = tmp_path / "blocker"
+    if where == "under a regular file":
+        blocker.write_text("a file, not a folder")
+        video, named = blocker / "videos" / f"demo{suffix}", blocker
+    elif where == "a read-only folder":
+        if os.geteuid() == 0:
+            pytest.skip("root writes into read-only folders")
+        blocker.mkdir(mode=0o555)
+        video = named = blocker / f"demo{suffix}"
+    else:
+        video = named = tmp_path / f"demo{suffix}"
+        video.mkdir()  # a folder where the file should go
+    out, _ = planned
+    with pytest.raises(SystemExit) as exit_info:
+        main(["render", str(out / f"{TINY_RUN}_seed0.npz"), "-o", str(video), "--width", "64", "--height", "48"])
+    assert exit_info.value.code == 2
+    one_line_error(capfd.readouterr().err, "dexterity render: error: cannot write the video", f": {named}")
+
+
 def test_every_subcommand_has_help():
     commands = (
         "envs",
@@ -177,6 +278,16 @@ def test_import_scdm_raw_pickles_match_the_provided_conversions(scdm_data, tmp_p
         assert a.rewards == b.rewards and a.success == b.success
     replayed = dexterity("replay", str(raw / "EggHandOver-v0" / "success_1.npz"))
     assert "reproduced" in replayed.stdout and "NOT" not in replayed.stdout
+
+
+def test_import_scdm_looks_inside_the_data_root_and_takes_two_object_files(scdm_data, tmp_path):
+    result = dexterity(
+        "import-scdm", str(scdm_data / "prerun"), str(scdm_data / "two-object-raw"), "--out", str(tmp_path)
+    )
+    # the data README: 54 EggHandOver and 107 pen files in prerun/, one TwoEggCatchUnderArm file
+    assert "converted 162 file(s)" in result.stdout
+    counts = {folder.name: len(list(folder.glob("*.npz"))) for folder in tmp_path.iterdir()}
+    assert counts == {"EggHandOver-v0": 54, "HandManipulatePenFullPaper-v0": 107, "TwoEggCatchUnderArm-v0": 1}
 
 
 def test_import_scdm_refuses_a_malicious_pickle(tmp_path):
@@ -233,37 +344,93 @@ def test_train_then_watch_the_policy_past_250_steps(tmp_path, scdm_data):
     assert len(list(iio.imiter(video))) > 1
 
 
+BLOCK_BUDGET = [*TINY, "--set", "population=60", "--set", "elite_frac=0.05", "--episode-steps", "8", "--no-progress"]
+BLOCK_RUN = "BlockHandOver-v0_quick+elite_frac=0.05+horizon=2+iterations=2+population=60_seed0.npz"
+# `dexterity plan` with the planner held before step 4 until a signal ends the process: the run
+# cannot finish before the signal arrives, however fast or loaded the machine
+HELD_AT_STEP_4 = """
+import sys, time
+from dexterity.planning.planner import Planner
+plan = Planner.plan
+def held_at_step_4(self, snapshot, t):
+    while t == 4:
+        time.sleep(0.05)
+    return plan(self, snapshot, t)
+Planner.plan = held_at_step_4
+from dexterity.cli import main
+main(sys.argv[1:])
+"""
+
+
+@pytest.fixture(scope="module")
+def uninterrupted_block(tmp_path_factory):
+    from dexterity.data.demonstration import load_demonstration
+
+    out = tmp_path_factory.mktemp("straight")
+    dexterity("plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(out))
+    return load_demonstration(out / BLOCK_RUN)
+
+
+def same_steps(a, b) -> None:
+    np.testing.assert_array_equal(np.array(a.actions), np.array(b.actions))
+    np.testing.assert_array_equal(np.array(a.states), np.array(b.states))
+    assert a.rewards == b.rewards and a.steps == b.steps
+
+
+def test_ctrl_c_in_plan_leaves_a_checkpoint_that_resumes_to_the_uninterrupted_demonstration(
+    uninterrupted_block, tmp_path, monkeypatch
+):
+    from dexterity.cli import main
+    from dexterity.data.demonstration import load_demonstration
+    from dexterity.planning.planner import Planner
+
+    original_plan = Planner.plan
+
+    def interrupt_at_step_3(self, snapshot, t):
+        if t == 3:
+            raise KeyboardInterrupt  # Ctrl-C in the middle of planning step 3
+        return original_plan(self, snapshot, t)
+
+    monkeypatch.setattr(Planner, "plan", interrupt_at_step_3)
+    with pytest.raises(KeyboardInterrupt):
+        main(["plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(tmp_path)])
+    assert load_demonstration(tmp_path / BLOCK_RUN).steps == 3  # steps 0, 1 and 2
+    monkeypatch.setattr(Planner, "plan", original_plan)
+    main(["plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(tmp_path)])
+    same_steps(load_demonstration(tmp_path / BLOCK_RUN), uninterrupted_block)
+
+
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
-def test_killed_plan_resumes_to_the_uninterrupted_demonstration(tmp_path, sig):
+def test_a_signalled_plan_resumes_to_the_uninterrupted_demonstration(uninterrupted_block, tmp_path, sig):
+    """A real signal, sent once the checkpoint of steps 0..3 is on disk and the run is held at step 4."""
     import signal
     import time
 
     from dexterity.data.demonstration import DemonstrationError, load_demonstration
 
-    budget = [*TINY, "--set", "population=60", "--set", "elite_frac=0.05", "--episode-steps", "8", "--no-progress"]
-    straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
-    dexterity("plan", "BlockHandOver-v0", *budget, "--out", str(straight))
-    command = [sys.executable, "-m", "dexterity.cli", "plan", "BlockHandOver-v0", *budget, "--out", str(interrupted)]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    run = "BlockHandOver-v0_quick+elite_frac=0.05+horizon=2+iterations=2+population=60"
-    checkpoint = interrupted / f"{run}_seed0.npz"
-    deadline = time.monotonic() + 120
-    steps = 0
-    while time.monotonic() < deadline and process.poll() is None:
-        try:
-            steps = load_demonstration(checkpoint).steps if checkpoint.exists() else 0
-        except DemonstrationError:
-            pass  # a checkpoint is never seen half-written, but it may vanish between exists() and load
-        if steps >= 2:
-            break
-        time.sleep(0.05)
-    process.send_signal(getattr(signal, sig))
-    process.communicate(timeout=60)
-    left = load_demonstration(checkpoint).steps  # valid after the interruption
-    assert 1 <= left <= 8
-    dexterity("plan", "BlockHandOver-v0", *budget, "--out", str(interrupted))
-    a = load_demonstration(straight / f"{run}_seed0.npz")
-    b = load_demonstration(checkpoint)
-    np.testing.assert_array_equal(np.array(a.actions), np.array(b.actions))
-    np.testing.assert_array_equal(np.array(a.states), np.array(b.states))
-    assert a.rewards == b.rewards
+    checkpoint = tmp_path / BLOCK_RUN
+    command = [sys.executable, "-c", HELD_AT_STEP_4, "plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(tmp_path)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300  # generous: only a broken run takes this long
+        steps = 0
+        while steps < 4:
+            if process.poll() is not None:
+                raise AssertionError(f"the run ended before step 4:\n{process.communicate()[1]}")
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no checkpoint of 4 steps after 300 s (last seen: {steps} steps)")
+            time.sleep(0.05)
+            try:
+                steps = load_demonstration(checkpoint).steps if checkpoint.exists() else 0
+            except DemonstrationError:
+                pass  # written atomically, so never half-written; retried all the same
+        process.send_signal(getattr(signal, sig))
+        process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+    assert process.returncode == -getattr(signal, sig)  # ended by the signal, not by finishing
+    assert load_demonstration(checkpoint).steps == 4 < uninterrupted_block.steps == 8
+    dexterity("plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(tmp_path))
+    same_steps(load_demonstration(checkpoint), uninterrupted_block)

@@ -63,30 +63,36 @@ def test_stored_rewards_and_success_follow_from_stored_states(egg_env, scdm_data
         np.testing.assert_array_equal(success, record["success"])
 
 
-def test_one_step_error_egg_hand_over(egg_env, scdm_data):
-    errors = np.concatenate(
-        [one_step_errors(egg_env, np.load(p), np.s_[:55]) for p in egg_files(scdm_data, EGG_FILES_FAST)]
-    )
+@pytest.fixture(scope="module")
+def egg_errors(egg_env, scdm_data) -> dict[str, np.ndarray]:
+    """The one-step errors of every published EggHandOver file, by file name (about 10 s)."""
+    return {p.stem: one_step_errors(egg_env, np.load(p), np.s_[:55]) for p in egg_files(scdm_data)}
+
+
+def test_one_step_error_egg_hand_over(egg_errors):
+    errors = np.concatenate([egg_errors[name] for name in EGG_FILES_FAST])
     assert np.median(errors) < 1e-12
     assert np.percentile(errors, 95) < 1e-6
     assert errors.max() < 1e-5
 
 
-def test_open_loop_replay_reproduces_success_egg_hand_over(egg_env, scdm_data):
-    results = [
-        open_loop_success(egg_env, np.load(p)) for p in egg_files(scdm_data, ["success_1", "success_2", "success_21"])
-    ]
-    assert all(results)
+def test_one_step_error_of_all_egg_hand_over_files_is_what_the_readme_quotes(egg_errors):
+    """README, "Compatibility with the authors' published trajectories": these bounds, over all 54 files."""
+    assert len(egg_errors) == 54
+    errors = np.concatenate(list(egg_errors.values()))
+    assert np.median(errors) < 7e-16
+    assert np.percentile(errors, 95) < 3e-8
+    assert errors.max() < 2e-7
 
 
-@pytest.mark.slow
-def test_open_loop_replay_all_egg_hand_over_files(egg_env, scdm_data):
-    files = [p for p in egg_files(scdm_data) if p.stem.startswith("success")]
-    reproduced = sum(open_loop_success(egg_env, np.load(p)) for p in files)
-    assert len(files) == 53
-    assert reproduced >= 50, f"only {reproduced} of 53 successes reproduced open loop"
-    errors = np.concatenate([one_step_errors(egg_env, np.load(p), np.s_[:55]) for p in egg_files(scdm_data)])
-    assert np.median(errors) < 1e-12 and np.percentile(errors, 95) < 1e-6
+def test_open_loop_replay_reproduces_every_recorded_outcome_egg_hand_over(egg_env, scdm_data):
+    """README: the recorded success in 53 of 53 success files, and the one failure stays a failure."""
+    files = egg_files(scdm_data)
+    successes = [p for p in files if p.stem.startswith("success")]
+    assert len(successes) == 53 and [p.stem for p in files if p not in successes] == ["failure_1"]
+    not_reproduced = [p.stem for p in successes if not open_loop_success(egg_env, np.load(p))]
+    assert not not_reproduced, f"{53 - len(not_reproduced)} of 53 successes reproduced open loop: not {not_reproduced}"
+    assert not open_loop_success(egg_env, np.load(files[0].with_name("failure_1.npz")))
 
 
 def test_pen_full_paper_rewards_follow_from_stored_states(scdm_data):

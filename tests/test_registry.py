@@ -33,14 +33,19 @@ DIMENSIONS = {
     "HandManipulate": (61, 20, 7, 38, 36),
     "PenSpin": (61, 20, 0, 38, 36),
 }
-REPRESENTATIVE = [
-    "EggHandOver-v0",
-    "PenCatchUnderarmHardSparse-v0",
-    "TwoBlockCatchUnderArm-v0",
-    "EggCatchOverarm-v0",
-    "HandManipulatePenFullPaper-v0",
-    "PenSpin-v0",
-]
+
+
+def gymnasium_checker(env) -> None:
+    check_env(env, skip_render_check=True)
+
+
+def stable_baselines3_checker(env) -> None:
+    """SB3 takes an environment with ``compute_reward`` for a goal environment and checks it as one."""
+    checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    checker.check_env(env, warn=True)
+
+
+CHECKERS = [gymnasium_checker, stable_baselines3_checker]
 
 
 def expected_dimensions(env_id: str) -> tuple[int, int, int, int, int]:
@@ -76,15 +81,11 @@ def test_dimensions_reset_and_step(env_id):
     assert env.spec.max_episode_steps == expected_limit
 
 
-@pytest.mark.parametrize("env_id", REPRESENTATIVE)
-def test_env_checker_representative(env_id):
-    check_env(gym.make(env_id).unwrapped, skip_render_check=True)
-
-
-@pytest.mark.slow
+# both checkers on every id take about 10 s in all: no need for a slow mark and a sample
+@pytest.mark.parametrize("checker", CHECKERS)
 @pytest.mark.parametrize("env_id", sorted(TASKS))
-def test_env_checker_all(env_id):
-    check_env(gym.make(env_id).unwrapped, skip_render_check=True)
+def test_env_checkers(env_id, checker):
+    checker(gym.make(env_id).unwrapped)
 
 
 def test_episode_is_truncated_by_the_time_limit_only():

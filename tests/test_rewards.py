@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import dexterity  # noqa: F401
+from dexterity.envs import GoalHandEnv, HandEnv, NoGoalHandEnv
 from dexterity.envs.rewards import PoseReward, pen_spin_reward, pose_distances
 from dexterity.envs.rotations import quat_from_angle_axis, quat_multiply, rotation_distance
 
@@ -54,6 +55,30 @@ def test_dense_hand_over_and_catch_constants():
     assert PoseReward("dense", 50.0, 0.2).reward(achieved, goal) == pytest.approx(np.exp(-0.2 * (50 * 0.02 + 0.5)))
 
 
+# dense reward constants of the spec (../shared/spec/environments.md): exp(-k (m d_pos + d_rot)) per object
+SPEC_DENSE = {
+    "EggHandOver-v0": (20.0, 1.0),
+    "BlockCatchUnderarm-v0": (50.0, 0.2),
+    "PenCatchUnderarmHard-v0": (50.0, 0.2),
+    "EggCatchOverarm-v0": (50.0, 0.2),
+    "TwoBlockCatchUnderArm-v0": (50.0, 0.2),
+    "HandManipulateBlockFullPaper-v0": (20.0, 1.0),
+}
+
+
+@pytest.mark.parametrize("env_id", sorted(SPEC_DENSE))
+def test_each_familys_step_reward_is_the_specs_formula_by_hand(env_id):
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=0)
+    obs, reward, *_ = env.step(np.random.default_rng(0).uniform(-1, 1, env.action_space.shape))
+    m, k = SPEC_DENSE[env_id]
+    achieved, desired = obs["achieved_goal"].reshape(-1, 7), obs["desired_goal"].reshape(-1, 7)
+    d_pos = np.sqrt(np.sum((achieved[:, :3] - desired[:, :3]) ** 2, axis=1))
+    # w of q_a * conj(q_g) is the dot product of the two quaternions
+    d_rot = 2 * np.arccos(np.clip(np.sum(achieved[:, 3:] * desired[:, 3:], axis=1), -1, 1))
+    assert reward == pytest.approx(np.sum(np.exp(-k * (m * d_pos + d_rot))), rel=1e-12)
+
+
 def test_two_objects_sum_dense_and_need_both_for_success():
     reward = PoseReward("dense", 50.0, 0.2)
     goal = np.concatenate([pose([0, 0, 0]), pose([1, 1, 1])])
@@ -89,7 +114,16 @@ def test_compute_reward_is_vectorised_and_equals_step_reward():
     np.testing.assert_array_equal(rewards, reward)
 
 
-def test_pen_spin_has_no_goal_reward():
-    env = gym.make("PenSpin-v0").unwrapped
-    with pytest.raises(TypeError, match="no goal"):
-        env.compute_reward(np.zeros(7), np.zeros(7), {})
+def test_only_goal_tasks_have_the_goal_methods():
+    """Tools (SB3's check_env, HER) take an environment with compute_reward for a goal environment."""
+    spin = gym.make("PenSpin-v0").unwrapped
+    assert isinstance(spin, NoGoalHandEnv) and isinstance(spin, HandEnv)
+    assert not hasattr(spin, "compute_reward") and not hasattr(spin, "compute_success")
+    egg = gym.make("EggHandOver-v0").unwrapped
+    assert isinstance(egg, GoalHandEnv) and hasattr(egg, "compute_reward") and hasattr(egg, "compute_success")
+    assert type(HandEnv(family="pen_spin", object="pen")) is NoGoalHandEnv
+    assert type(HandEnv()) is GoalHandEnv  # the default task, EggHandOver
+    with pytest.raises(ValueError, match="family 'pen_spin' has no goal: build it with HandEnv or NoGoalHandEnv"):
+        GoalHandEnv(family="pen_spin", object="pen")
+    with pytest.raises(ValueError, match="family 'hand_over' has a goal"):
+        NoGoalHandEnv(family="hand_over")

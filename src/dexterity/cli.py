@@ -8,7 +8,6 @@ exit with status 2 instead of a traceback.
 from __future__ import annotations
 
 import argparse
-import ast
 import json
 import subprocess
 import sys
@@ -16,22 +15,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dexterity.data.demonstration import expand_paths
+from dexterity.overrides import parse_overrides
 
 DEMO_ENV = "EggHandOver-v0"
-
-
-def _parse_overrides(pairs: Sequence[str]) -> dict[str, object]:
-    overrides = {}
-    for pair in pairs:
-        key, sep, raw = pair.partition("=")
-        if not sep:
-            raise ValueError(f"--set takes KEY=VALUE, got {pair!r}")
-        try:
-            value = ast.literal_eval(raw)
-        except (ValueError, SyntaxError):
-            value = raw  # a plain string, such as schedule=constant
-        overrides[key.strip().replace("-", "_")] = value
-    return overrides
+DEMO_PRESET = "quick"
+EXPERIMENT_NAMES = ("gym-tasks", "two-hand-tasks", "ablation", "penspin", "action-coupling", "humanoid")
 
 
 # ---------------------------------------------------------------------------- subcommands
@@ -53,52 +41,11 @@ def cmd_envs(args: argparse.Namespace) -> None:
         env.close()
 
 
-def _plan_runs(
-    env_id: str, config, seeds: Sequence[int], out: Path, episode_steps, threads, progress, ray=None
-) -> list:
-    """Plan one episode per seed into ``out``, one after another or as Ray tasks (``ray`` address)."""
+def _plan_and_summarise(runs, out: Path, threads: int, progress: bool, ray=None) -> list:
     from dexterity.evaluation import format_table, summarise
-    from dexterity.planning.runner import paper_episode_steps, plan_episode
+    from dexterity.planning.runs import plan_runs
 
-    config.check_episode(episode_steps or paper_episode_steps(env_id))  # before any run starts anywhere
-
-    def path(seed: int) -> Path:
-        return out / f"{env_id}_{config.name}_seed{seed}.npz"
-
-    def describe(demo) -> str:
-        verdict = "solved" if demo.solved else "not solved"
-        return f"seed {demo.seed}: {verdict}, return {sum(demo.rewards):.2f} -> {path(demo.seed)}"
-
-    if ray is not None:
-        threads = max(threads, 1)  # a Ray task owns its CPUs: "all cores" would oversubscribe the node
-    jobs = [
-        {
-            "env_id": env_id,
-            "config": config,
-            "seed": seed,
-            "episode_steps": episode_steps,
-            "checkpoint": path(seed),
-            "nthread": threads,
-        }
-        for seed in seeds
-    ]
-    if ray is None:
-        demos = []
-        for job in jobs:
-            demos.append(plan_episode(**job, progress=progress))
-            print(describe(demos[-1]))
-    else:
-        from dexterity.cluster import map_runs
-
-        demos = map_runs(
-            plan_episode,
-            [{**job, "progress": False} for job in jobs],
-            threads,
-            ray,
-            describe,
-            desc=f"{env_id} episodes",
-            progress=progress,
-        )
+    demos = plan_runs(runs, out, threads, progress, ray)
     print()
     print(format_table(summarise(demos)))
     return demos
@@ -110,17 +57,11 @@ def cmd_plan(args: argparse.Namespace) -> None:
 
     if args.env_id not in PLANNING_ENV_IDS:
         task_spec(args.env_id)  # names the problem
-    config = preset(args.preset, **_parse_overrides(args.set))
-    _plan_runs(
-        args.env_id,
-        config,
-        range(args.seed, args.seed + args.episodes),
-        Path(args.out),
-        args.episode_steps,
-        args.threads,
-        not args.no_progress,
-        args.ray,
-    )
+    from dexterity.planning.runs import Run
+
+    config = preset(args.preset, **parse_overrides(args.set))
+    runs = [Run(args.env_id, config, seed, args.episode_steps) for seed in range(args.seed, args.seed + args.episodes)]
+    _plan_and_summarise(runs, Path(args.out), args.threads, not args.no_progress, args.ray)
 
 
 def cmd_replay(args: argparse.Namespace) -> None:
@@ -201,10 +142,9 @@ def cmd_export_minari(args: argparse.Namespace) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> None:
-    from dexterity.rl import preset as td3_preset
-    from dexterity.rl import train
+    from dexterity.rl import td3_preset, train
 
-    config = td3_preset(args.preset, **_parse_overrides(args.set))
+    config = td3_preset(args.preset, **parse_overrides(args.set))
     result = train(args.env_id, config, args.demos, args.seed, args.out, args.steps, torch_threads=args.threads)
     last = result.curve[-1] if result.curve else None
     print(f"{result.steps} steps -> {result.out_dir} (checkpoint, policy, curve.csv, curve.png)")
@@ -226,16 +166,62 @@ def cmd_rollout_policy(args: argparse.Namespace) -> None:
 def cmd_demo(args: argparse.Namespace) -> None:
     """The README's main job: plan an easy task with the quick preset, then film it."""
     from dexterity.planning.config import preset
+    from dexterity.planning.runs import Run
     from dexterity.video import demonstration_frames, write_video
 
     out = Path(args.out)
-    config = preset("quick")
-    demos = _plan_runs(args.env_id, config, [args.seed], out, None, 0, not args.no_progress)
-    video = write_video(demonstration_frames(demos[0]), out / f"{args.env_id}_quick_seed{args.seed}.mp4")
+    run = Run(args.env_id, preset(DEMO_PRESET), args.seed)
+    demos = _plan_and_summarise([run], out, 0, not args.no_progress)
+    video = write_video(demonstration_frames(demos[0]), run.path(out).with_suffix(".mp4"))
     print(f"\nvideo -> {video}")
 
 
+def cmd_experiment(args: argparse.Namespace) -> None:
+    out = Path(args.out or f"runs/experiments/{args.name}")
+    overrides = parse_overrides(args.set)
+    if args.name in ("penspin", "action-coupling"):
+        from dexterity.experiments import penspin
+
+        demos = expand_paths(args.demos) if args.demos else None
+        if args.name == "penspin":
+            summary = penspin.run_penspin(
+                out, args.budget, args.seeds, demos, args.preset, args.ray, args.threads, args.episode_steps,
+                overrides, parse_overrides(args.td3_set), not args.no_progress,
+            )  # fmt: skip
+            for method, returns in summary["planner_returns"].items():
+                print(f"{method:24s} planned returns {', '.join(f'{r:.1f}' for r in returns)}")
+        else:
+            summary = penspin.run_action_coupling(
+                out, args.budget, args.seeds, demos or [], args.ray, args.threads, parse_overrides(args.td3_set)
+            )
+        for label, runs in summary["learners"].items():
+            finals = ", ".join(f"{r['final_eval_return']:.1f}" for r in runs)
+            print(f"{label:24s} final evaluation returns {finals} after {summary['train_steps_per_run']:,} steps")
+        print(f"\n-> {out / 'summary.json'}")
+        return
+    from dexterity.experiments.figures import format_results, run_experiment
+
+    results = run_experiment(
+        args.name, out, args.budget, args.seeds, args.preset, args.ray, args.threads, args.episode_steps,
+        overrides, args.eval_episodes, not args.no_progress,
+    )  # fmt: skip
+    print()
+    print(format_results(results))
+    print(f"\n-> {out / 'summary.json'}, {out / (args.name + '.png')}")
+
+
 # ---------------------------------------------------------------------------- parser
+def _add_ray_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        metavar="ADDRESS",
+        help="run as Ray tasks of --threads CPUs each (at least 1): on this machine, or on the"
+        " cluster at ADDRESS ('auto', ray://host:port); --out must be storage every node sees",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     from dexterity.planning.config import PRESETS
 
@@ -260,14 +246,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--threads", type=int, default=0, help="simulation threads per episode (0: all cores; 1 or more with --ray)"
     )
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const="local",
-        metavar="ADDRESS",
-        help="run the episodes as Ray tasks of --threads CPUs each (at least 1): on this machine, or on the"
-        " cluster at ADDRESS ('auto', ray://host:port); --out must be storage every node sees",
-    )
+    _add_ray_option(p)
+    p.add_argument("--no-progress", action="store_true")
+
+    p = add("experiment", cmd_experiment, "rerun one of the paper's experiments at a fraction of its budget")
+    p.add_argument("name", choices=sorted(EXPERIMENT_NAMES), help="which figure")
+    p.add_argument("--budget", type=float, default=0.01, help="fraction of the paper's budget (default 0.01)")
+    p.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per method and task (default 3)")
+    p.add_argument("--out", default=None, help="results folder (default runs/experiments/NAME)")
+    p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="TOPDM columns' planner (default: paper)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override every planner's setting")
+    p.add_argument("--episode-steps", type=int, default=None, help="shorter episodes (default: the paper's)")
+    p.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per HER agent (default 10)")
+    p.add_argument("--demos", nargs="+", help="PenSpin restart demonstrations (default: the experiment's TOPDM runs)")
+    p.add_argument("--td3-set", action="append", default=[], metavar="KEY=VALUE", help="override a TD3 setting")
+    p.add_argument("--threads", type=int, default=1, help="CPUs per run (default 1)")
+    _add_ray_option(p)
     p.add_argument("--no-progress", action="store_true")
 
     p = add("replay", cmd_replay, "re-simulate demonstrations open loop and report divergence")
@@ -325,17 +319,64 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# ---------------------------------------------------------------------------- errors
+# the optional extras of pyproject.toml, by the modules whose absence means the extra is missing
+OPTIONAL_MODULES = {
+    "torch": "rl",
+    "stable_baselines3": "rl",
+    "matplotlib": "plot",
+    "imageio": "video",
+    "imageio_ffmpeg": "video",
+    "minari": "datasets",
+    "h5py": "datasets",
+    "ray": "cluster",
+}
+
+
+def _missing_extra(error: ImportError) -> str | None:
+    """``torch is not installed: ...`` where an optional module is absent (also behind a re-raise)."""
+    seen: BaseException | None = error
+    while seen is not None:
+        if isinstance(seen, ModuleNotFoundError) and seen.name in OPTIONAL_MODULES:
+            extra = OPTIONAL_MODULES[seen.name]
+            return f"{seen.name} is not installed (it comes with the {extra} extra): pip install 'dexterity[{extra}]'"
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
+def user_error(error: BaseException) -> str | None:
+    """The one line for an error the user can fix, or None for a bug, which keeps its traceback.
+
+    Fixable: a bad value, id, setting or file (ValueError, which DemonstrationError is), a path
+    that cannot be read or written (OSError), a missing optional extra, no OpenGL for rendering.
+    """
+    from dexterity.envs.hand_env import OpenGLUnavailableError
+
+    if isinstance(error, ImportError):
+        message = _missing_extra(error)
+    elif isinstance(error, OSError) and error.errno is not None and error.filename:
+        message = f"{error.strerror}: {error.filename}"  # without the [Errno N] and the quotes
+    elif isinstance(error, ValueError | OSError | OpenGLUnavailableError):
+        message = str(error)
+    else:
+        return None
+    return None if message is None else " ".join(message.split())
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     import dexterity  # noqa: F401 - sets the GL backend and registers the ids first
 
     args = build_parser().parse_args(argv)
     try:
         args.handler(args)
-    except (ValueError, FileNotFoundError) as error:
-        print(f"dexterity {args.command}: error: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
     except BrokenPipeError:  # output piped into head and the like
         sys.stderr.close()
+    except Exception as error:
+        message = user_error(error)
+        if message is None:
+            raise
+        print(f"dexterity {args.command}: error: {message}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

@@ -77,7 +77,19 @@ def format_table(rows: list[Summary]) -> str:
 
 
 def plot_summary(rows: list[Summary], path: str | os.PathLike) -> Path:
-    """Grouped bars per environment and method, as the paper's Figures 3 and 4: success rate at the
+    """:func:`summary_figure` written to ``path`` (PNG)."""
+    import matplotlib.pyplot as plt
+
+    fig = summary_figure(rows)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def summary_figure(rows: list[Summary]):
+    """Grouped bars per environment and method, as the paper's Figures 2-4: success rate at the
     last step (with the counts) beside the sum of rewards (mean, and the spread over episodes)."""
     import matplotlib
 
@@ -108,8 +120,4 @@ def plot_summary(rows: list[Summary], path: str | os.PathLike) -> Path:
         *success_ax.get_legend_handles_labels(), fontsize=8, frameon=False, loc="center left", bbox_to_anchor=(1.0, 0.5)
     )
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return fig

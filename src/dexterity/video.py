@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -43,9 +44,30 @@ def write_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: int 
         import imageio.v3 as iio
     except ImportError as error:
         raise ImportError("videos need imageio: pip install 'dexterity[video]'") from error
-    path.parent.mkdir(parents=True, exist_ok=True)
+    _check_writable(path)
     if path.suffix == ".gif":
         iio.imwrite(path, np.stack(frames), duration=1000 / fps, loop=0)
     else:
         iio.imwrite(path, np.stack(frames), fps=fps, codec="libx264", macro_block_size=8)
+        if path.stat().st_size == 0:  # ffmpeg says why on its stderr but raises nothing
+            raise OSError(errno.EIO, "ffmpeg wrote no video", str(path))
     return path
+
+
+def _check_writable(path: Path) -> None:
+    """Create the folder and the file, or raise the OSError that names the path and the reason.
+
+    ffmpeg, given a path it cannot write, prints to its stderr and leaves no file, and imageio
+    raises nothing; so the path is tried here first, before any frame is encoded.
+    """
+    for folder in (path.parent, *path.parent.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise NotADirectoryError(errno.ENOTDIR, "cannot write the video, not a folder", str(folder))
+            break
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.open("wb").close()
+    except OSError as error:
+        reason = f"cannot write the video, {(error.strerror or str(error)).lower()}"
+        raise type(error)(error.errno, reason, error.filename or str(path)) from None

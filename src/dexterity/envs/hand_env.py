@@ -1,13 +1,17 @@
-"""The Gymnasium environment shared by every task of the suite.
+"""The Gymnasium environments of the suite: one class for the goal tasks, one for PenSpin.
 
-One class serves all families; what differs between them is data (:mod:`families`) and the
-reset rule (:mod:`resets`). Rewards, success and observations come from :class:`Task`, the
-same read-outs the batched planner uses.
+What differs between families is data (:mod:`families`) and the reset rule (:mod:`resets`);
+what differs between the two kinds, goal or none, is a class: :class:`GoalHandEnv` has a goal,
+a Dict observation and the goal methods (``compute_reward``, ``compute_success``) that HER and
+goal-aware checkers look for, and :class:`NoGoalHandEnv` (PenSpin) has none of them, so that no
+tool takes it for a goal environment. ``HandEnv(family=...)`` builds the kind of the family.
+Rewards, success and observations come from :class:`Task`, the same read-outs the batched
+planner uses.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import mujoco
@@ -29,11 +33,15 @@ _UNSTABLE_INDEX = np.array([int(w) for w in WARNINGS_UNSTABLE])
 HIDDEN_TARGET_Z = -10.0  # where PenSpin's unused goal marker is drawn: out of view
 
 
+class OpenGLUnavailableError(RuntimeError):
+    """No OpenGL context for offscreen rendering: the GL library or the backend is missing."""
+
+
 def _offscreen_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
     try:
         return mujoco.Renderer(model, height, width)
     except Exception as error:  # mujoco raises several types for a missing GL context
-        raise RuntimeError(
+        raise OpenGLUnavailableError(
             f"no OpenGL context for offscreen rendering ({error}). On a machine without a display, set"
             " MUJOCO_GL=egl (or osmesa) before mujoco is first imported, and install the GL libraries"
             " with scripts/install-system-deps.sh"
@@ -42,6 +50,9 @@ def _offscreen_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoc
 
 class HandEnv(gym.Env):
     """Shadow hand manipulation: hand-over, catching, two objects, single hand and pen spin.
+
+    ``HandEnv(family, object, reward_type)`` returns a :class:`GoalHandEnv` or, for a family
+    without a goal (PenSpin), a :class:`NoGoalHandEnv`; both are HandEnvs.
 
     **Actions** ``Box(-1, 1, (nu,))``: absolute joint targets, ``ctrl = clip(c + a h, lo, hi)``
     with ``c, h`` the centre and half-width of each actuator's range. Layout: [0:20] hand 1,
@@ -65,6 +76,19 @@ class HandEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+    has_goal: ClassVar[bool]  # the kind: set by the two subclasses
+
+    def __new__(
+        cls,
+        family: str = "hand_over",
+        object: str = "egg",  # noqa: A002
+        reward_type: str = "dense",
+        *args: Any,
+        **kwargs: Any,
+    ):
+        if cls is HandEnv:  # names the problem of a bad family, object or reward type
+            cls = GoalHandEnv if TaskSpec(family, object, reward_type).definition.has_goal else NoGoalHandEnv
+        return super().__new__(cls)
 
     def __init__(
         self,
@@ -77,7 +101,11 @@ class HandEnv(gym.Env):
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; available: {self.metadata['render_modes']}")
-        self.task = Task.from_spec(TaskSpec(family, object, reward_type))
+        spec = TaskSpec(family, object, reward_type)
+        if spec.definition.has_goal != self.has_goal:
+            kind, other = ("a", "GoalHandEnv") if spec.definition.has_goal else ("no", "NoGoalHandEnv")
+            raise ValueError(f"family {family!r} has {kind} goal: build it with HandEnv or {other}")
+        self.task = Task.from_spec(spec)
         self.model = self.task.model
         self.data = mujoco.MjData(self.model)
         self.family = self.task.spec.definition
@@ -90,12 +118,9 @@ class HandEnv(gym.Env):
         self._render_data: mujoco.MjData | None = None
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.task.action_size,), dtype=np.float32)
-        flat = spaces.Box(-np.inf, np.inf, shape=(self.task.observation_size,), dtype=np.float64)
-        if self.family.has_goal:
-            goal = spaces.Box(-np.inf, np.inf, shape=(self.task.goal_size,), dtype=np.float64)
-            self.observation_space = spaces.Dict({"observation": flat, "achieved_goal": goal, "desired_goal": goal})
-        else:
-            self.observation_space = flat
+        self.observation_space = self._observation_space(
+            spaces.Box(-np.inf, np.inf, shape=(self.task.observation_size,), dtype=np.float64)
+        )
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -116,15 +141,6 @@ class HandEnv(gym.Env):
         if reason:
             info.update(unstable=True, unstable_reason=reason)
         return self._observation(), float(reward), False, bool(reason), info
-
-    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any = None) -> np.ndarray:
-        """The step reward for any batch of goals (as HER relabelling calls it)."""
-        if not self.family.has_goal:
-            raise TypeError(f"{self.family.name} has no goal; compute_reward is for goal tasks")
-        return self.task.pose_reward.reward(achieved_goal, desired_goal)
-
-    def compute_success(self, achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
-        return self.task.pose_reward.success(achieved_goal, desired_goal)
 
     # ------------------------------------------------------------------ state for planners
     @property
@@ -155,11 +171,7 @@ class HandEnv(gym.Env):
             self._render_data = mujoco.MjData(self.model)
         scratch = self._render_data
         mujoco.mj_copyData(scratch, self.model, data)
-        for k, address in enumerate(self.task.target_qpos):
-            if self.family.has_goal:
-                scratch.qpos[address] = self._goal[7 * k : 7 * k + 7]
-            else:
-                scratch.qpos[address[2]] = HIDDEN_TARGET_Z
+        self._place_targets(scratch.qpos)
         mujoco.mj_forward(self.model, scratch)
         camera = mujoco.MjvCamera()
         view = self.family.camera
@@ -173,30 +185,24 @@ class HandEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
 
-    # ------------------------------------------------------------------ internals
+    # ------------------------------------------------------------------ what the two kinds do differently
+    def _observation_space(self, flat: spaces.Box) -> spaces.Space:
+        raise NotImplementedError
+
     def _sample_goal(self) -> np.ndarray:
-        if not self.family.has_goal:
-            return np.zeros(0)
-        positions = np.array([self.data.qpos[q[:3]] for q in self.task.object_qpos])
-        if self.family.goal_boxes is None:
-            return single_hand_goal(self.np_random, positions[0])
-        return two_box_goal(self.np_random, self.family.goal_boxes, positions)
+        raise NotImplementedError
 
     def _observation(self):
-        observation = self.task.observation(self.data.qpos, self.data.qvel)
-        if not self.family.has_goal:
-            return observation
-        return {
-            "observation": observation,
-            "achieved_goal": self.task.achieved_goal(self.data.qpos),
-            "desired_goal": self._goal.copy(),
-        }
+        raise NotImplementedError
 
     def _success(self) -> float:
-        if not self.family.has_goal:
-            return 0.0
-        return float(self.task.pose_reward.success(self.task.achieved_goal(self.data.qpos), self._goal))
+        raise NotImplementedError
 
+    def _place_targets(self, qpos: np.ndarray) -> None:
+        """Move the target bodies of a render copy: to the goal, or out of view."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ internals
     def _warning_counts(self) -> np.ndarray:
         return self.data.warning.number[_UNSTABLE_INDEX]
 
@@ -207,3 +213,62 @@ class HandEnv(gym.Env):
         if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))):
             return "the state holds NaN or inf"
         return ""
+
+
+class GoalHandEnv(HandEnv):
+    """A task with a goal: Dict observations, goal sampling and the goal methods."""
+
+    has_goal = True
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any = None) -> np.ndarray:
+        """The step reward for any batch of goals (as HER relabelling calls it)."""
+        return self.task.pose_reward.reward(achieved_goal, desired_goal)
+
+    def compute_success(self, achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
+        return self.task.pose_reward.success(achieved_goal, desired_goal)
+
+    def _observation_space(self, flat: spaces.Box) -> spaces.Dict:
+        goal = spaces.Box(-np.inf, np.inf, shape=(self.task.goal_size,), dtype=np.float64)
+        return spaces.Dict({"observation": flat, "achieved_goal": goal, "desired_goal": goal})
+
+    def _sample_goal(self) -> np.ndarray:
+        positions = np.array([self.data.qpos[q[:3]] for q in self.task.object_qpos])
+        if self.family.goal_boxes is None:
+            return single_hand_goal(self.np_random, positions[0])
+        return two_box_goal(self.np_random, self.family.goal_boxes, positions)
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        return {
+            "observation": self.task.observation(self.data.qpos, self.data.qvel),
+            "achieved_goal": self.task.achieved_goal(self.data.qpos),
+            "desired_goal": self._goal.copy(),
+        }
+
+    def _success(self) -> float:
+        return float(self.task.pose_reward.success(self.task.achieved_goal(self.data.qpos), self._goal))
+
+    def _place_targets(self, qpos: np.ndarray) -> None:
+        for k, address in enumerate(self.task.target_qpos):
+            qpos[address] = self._goal[7 * k : 7 * k + 7]
+
+
+class NoGoalHandEnv(HandEnv):
+    """A task without a goal (PenSpin): a flat observation, an empty goal, no goal methods."""
+
+    has_goal = False
+
+    def _observation_space(self, flat: spaces.Box) -> spaces.Box:
+        return flat
+
+    def _sample_goal(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def _observation(self) -> np.ndarray:
+        return self.task.observation(self.data.qpos, self.data.qvel)
+
+    def _success(self) -> float:
+        return 0.0
+
+    def _place_targets(self, qpos: np.ndarray) -> None:
+        for address in self.task.target_qpos:
+            qpos[address[2]] = HIDDEN_TARGET_Z

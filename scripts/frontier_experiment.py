@@ -1,0 +1,50 @@
+"""Compute-vs-success frontier of the planners (the sample-efficient planning issue).
+
+    .venv/bin/python scripts/frontier_experiment.py --results results/frontier --seeds 3
+    .venv/bin/python scripts/frontier_experiment.py --results results/frontier-screen \\
+        --methods lean lean+knots=0 --budgets 0.5e6 --seeds 1
+
+Plans every task x method x budget x seed as Ray tasks of ``--threads`` CPUs on this machine (or
+``--ray ADDRESS``), resuming every run from its file, then writes ``summary.json`` and
+``frontier.png`` into ``--results`` and prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from dexterity.cluster import LOCAL
+from dexterity.experiments.frontier import BUDGETS, DEVELOPMENT_TASKS, METHODS, format_points, run_frontier
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--results", required=True)
+    parser.add_argument("--tasks", nargs="+", default=list(DEVELOPMENT_TASKS))
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), help="presets, or preset+KEY=VALUE...")
+    parser.add_argument("--budgets", nargs="+", type=float, default=list(BUDGETS), help="env steps per episode")
+    parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1")
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1, help="CPUs per run")
+    parser.add_argument("--ray", default=LOCAL, help="Ray address; 'none' plans in this process")
+    args = parser.parse_args(argv)
+    try:
+        points = run_frontier(
+            args.results,
+            args.tasks,
+            args.methods,
+            args.budgets,
+            range(args.first_seed, args.first_seed + args.seeds),
+            args.threads,
+            None if args.ray == "none" else args.ray,
+        )
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(format_points(points))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

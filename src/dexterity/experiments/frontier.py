@@ -1,0 +1,215 @@
+"""Compute against success: planners scaled to a few budgets of simulated steps per episode.
+
+Each method is a planner preset scaled to each budget by its population
+(:func:`~dexterity.planning.config.scaled_to_budget`), planned on each task and seed as one run
+of :func:`~dexterity.planning.runs.plan_runs`, so an interrupted experiment resumes where it
+stopped and a finished run is never planned twice. The summary groups runs by task, method and
+budget; the figure puts success rate and mean sum of rewards against the simulated environment
+steps each episode actually used (log scale), with the authors' published point beside them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dexterity.data.demonstration import Demonstration
+from dexterity.experiments.reference import AUTHORS
+from dexterity.files import atomic_write_json
+from dexterity.overrides import parse_preset_spec
+from dexterity.planning.config import preset, scaled_to_budget
+from dexterity.planning.runs import Run, plan_runs
+from dexterity.provenance import library_versions, machine
+
+DEVELOPMENT_TASKS = ("EggHandOver-v0", "PenHandOver-v0", "EggCatchUnderarm-v0")
+BUDGETS = (0.25e6, 0.5e6, 1e6, 2e6)
+METHODS = ("quick", "paper", "lean")
+TWO_HAND_TRAJECTORIES = 300  # the authors' published two-hand set: 50 + 54 + 50 + 66 + 50 + 30 files
+
+
+@dataclass(frozen=True)
+class Point:
+    """One method at one budget on one task, over its seeds."""
+
+    env_id: str
+    method: str
+    budget: float
+    seeds: list[int]
+    solved: list[bool]
+    returns: list[float]
+    sim_steps: list[int]
+    seconds: list[float]
+
+    @property
+    def success_rate(self) -> float:
+        return float(np.mean(self.solved))
+
+    @property
+    def mean_return(self) -> float:
+        return float(np.mean(self.returns))
+
+
+def frontier_runs(
+    tasks: Sequence[str],
+    methods: Sequence[str],
+    budgets: Sequence[float],
+    seeds: Sequence[int],
+    overrides: dict[str, object] | None = None,
+    episode_steps: int | None = None,
+) -> list[tuple[Run, str, float]]:
+    """Every (run, method, budget), budgets outermost so the cheap points finish first.
+
+    A method is a preset name, or a preset with overrides spelt as run names spell them
+    (``lean+patience=2``); ``overrides`` apply to every method.
+    """
+    runs = []
+    for budget in budgets:
+        for method in methods:
+            for env_id in tasks:
+                name, own = parse_preset_spec(method)
+                base = preset(name, **{**own, **(overrides or {})})
+                steps = Run(env_id, base, 0, episode_steps).steps
+                config = scaled_to_budget(base, budget, steps)
+                runs.extend((Run(env_id, config, seed, episode_steps), method, budget) for seed in seeds)
+    return runs
+
+
+def run_frontier(
+    out: str | os.PathLike,
+    tasks: Sequence[str] = DEVELOPMENT_TASKS,
+    methods: Sequence[str] = METHODS,
+    budgets: Sequence[float] = BUDGETS,
+    seeds: Sequence[int] = (0, 1, 2),
+    threads: int = 1,
+    ray: str | None = None,
+    progress: bool = True,
+    overrides: dict[str, object] | None = None,
+    episode_steps: int | None = None,
+) -> list[Point]:
+    """Plan every point (resuming), then write ``summary.json`` and ``frontier.png`` into ``out``."""
+    out = Path(out)
+    planned = frontier_runs(tasks, methods, budgets, seeds, overrides, episode_steps)
+    demos = plan_runs([run for run, _, _ in planned], out, threads, progress, ray)
+    points = summarise_points(demos, [(method, budget) for _, method, budget in planned])
+    write_summary(out, points)
+    plot_frontier(points, out / "frontier.png")
+    return points
+
+
+def summarise_points(demos: Sequence[Demonstration], labels: Sequence[tuple[str, float]]) -> list[Point]:
+    groups: dict[tuple[str, str, float], list[Demonstration]] = defaultdict(list)
+    for demo, (method, budget) in zip(demos, labels):
+        groups[(demo.env_id, method, budget)].append(demo)
+    return [
+        Point(
+            env_id=env_id,
+            method=method,
+            budget=budget,
+            seeds=[d.seed for d in group],
+            solved=[bool(d.solved) for d in group],
+            returns=[float(sum(d.rewards)) for d in group],
+            sim_steps=[int(sum(d.plan_sim_steps)) for d in group],
+            seconds=[float(sum(d.plan_seconds)) for d in group],
+        )
+        for (env_id, method, budget), group in sorted(groups.items())
+    ]
+
+
+def write_summary(out: Path, points: Sequence[Point]) -> dict:
+    rows = []
+    for p in points:
+        reference = AUTHORS.get(p.env_id)
+        rows.append(
+            {
+                **dataclasses.asdict(p),
+                "success_rate": p.success_rate,
+                "mean_return": p.mean_return,
+                "mean_sim_steps": float(np.mean(p.sim_steps)),
+                "median_seconds": float(np.median(p.seconds)),
+                "authors_success_rate": None if reference is None else reference.success_rate,
+                "authors_mean_return": None if reference is None else reference.mean_return,
+                "authors_sim_steps": None if reference is None else reference.sim_steps,
+                # the whole published two-hand set planned at this point's cost per episode
+                "projected_two_hand_set_hours": TWO_HAND_TRAJECTORIES * float(np.median(p.seconds)) / 3600,
+            }
+        )
+    summary = {
+        "experiment": "compute-vs-success frontier",
+        "machine": machine(),
+        "versions": library_versions(),
+        "rows": rows,
+    }
+    atomic_write_json(out / "summary.json", summary)
+    return summary
+
+
+def format_points(points: Sequence[Point]) -> str:
+    width = max([len("method"), *(len(p.method) for p in points)])
+    header = (
+        f"{'task':22s} {'method':{width}s} {'budget':>7s} {'solved':>7s} {'return':>7s} {'authors':>13s}"
+        f" {'sim steps':>10s} {'s/ep':>7s}"
+    )
+    lines = [header, "-" * len(header)]
+    for p in points:
+        ref = AUTHORS.get(p.env_id)
+        authors = "-" if ref is None else f"{ref.success_rate:4.0%} {ref.mean_return:5.1f}"
+        lines.append(
+            f"{p.env_id:22s} {p.method:{width}s} {p.budget / 1e6:6.2g}M {sum(p.solved):>3d}/{len(p.solved):<3d} "
+            f"{p.mean_return:7.2f} {authors:>13s} {np.mean(p.sim_steps):10.3g} {np.median(p.seconds):7.0f}"
+        )
+    return "\n".join(lines)
+
+
+def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
+    """A column per task: success rate (top) and mean sum of rewards (bottom) against the mean
+    simulated steps per episode, a line per method, the authors' published point as a star."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(dict.fromkeys(p.env_id for p in points))
+    methods = list(dict.fromkeys(p.method for p in points))
+    fig, axes = plt.subplots(2, len(tasks), figsize=(3.6 * len(tasks), 5.6), squeeze=False)
+    for column, env_id in enumerate(tasks):
+        success_ax, return_ax = axes[0, column], axes[1, column]
+        for k, method in enumerate(methods):
+            mine = sorted((p for p in points if p.env_id == env_id and p.method == method), key=lambda p: p.budget)
+            if not mine:
+                continue
+            steps = [np.mean(p.sim_steps) for p in mine]
+            success_ax.plot(steps, [p.success_rate for p in mine], "o-", color=f"C{k}", label=method)
+            for p, x in zip(mine, steps):
+                success_ax.annotate(
+                    f"{sum(p.solved)}/{len(p.solved)}",
+                    (x, p.success_rate),
+                    fontsize=6,
+                    textcoords="offset points",
+                    xytext=(3, 3),
+                )
+            return_ax.plot(steps, [p.mean_return for p in mine], "o-", color=f"C{k}")
+        reference = AUTHORS.get(env_id)
+        if reference is not None:
+            success_ax.plot([reference.sim_steps], [reference.success_rate], "k*", ms=10, label="authors (published)")
+            return_ax.plot([reference.sim_steps], [reference.mean_return], "k*", ms=10)
+        success_ax.set_title(env_id.removesuffix("-v0"), fontsize=10)
+        success_ax.set_ylim(-0.05, 1.1)
+        for ax in (success_ax, return_ax):
+            ax.set_xscale("log")
+            ax.spines[["top", "right"]].set_visible(False)
+        return_ax.set_xlabel("simulated env steps / episode")
+    axes[0, 0].set_ylabel("success rate (last step)")
+    axes[1, 0].set_ylabel("mean sum of rewards")
+    axes[0, -1].legend(fontsize=7, frameon=False, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+    return path

@@ -1,0 +1,45 @@
+"""The compute-vs-success frontier at a tiny budget: every point planned once, summarised, drawn."""
+
+from __future__ import annotations
+
+import json
+
+from dexterity.experiments.frontier import format_points, frontier_runs, run_frontier
+from dexterity.planning import planner as planner_module
+
+
+def test_runs_are_scaled_to_each_budget_and_named_after_it():
+    runs = frontier_runs(["EggHandOver-v0"], ["quick", "paper"], [0.25e6, 1e6], [0, 1])
+    assert [(run.config.name, run.seed) for run, _, _ in runs] == [
+        ("quick@0.25M", 0), ("quick@0.25M", 1), ("paper@0.25M", 0), ("paper@0.25M", 1),
+        ("quick@1M", 0), ("quick@1M", 1), ("paper@1M", 0), ("paper@1M", 1),
+    ]  # fmt: skip
+    for run, _, budget in runs:
+        assert abs(run.config.nominal_sim_steps(50) - budget) < 0.05 * budget
+
+
+def test_frontier_end_to_end_resumes_without_replanning(tmp_path, monkeypatch):
+    arguments = dict(
+        tasks=["EggHandOver-v0"],
+        methods=["quick", "lean+knots=2+interpolation=linear"],
+        budgets=[300, 600],
+        seeds=[0],
+        progress=False,
+        overrides={"horizon": 2},
+        episode_steps=2,
+    )
+    points = run_frontier(tmp_path, **arguments)
+    lean = "lean+knots=2+interpolation=linear"
+    assert [(p.method, p.budget) for p in points] == [(lean, 300), (lean, 600), ("quick", 300), ("quick", 600)]
+    assert all(p.sim_steps[0] > 0 and len(p.returns) == 1 for p in points)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [row["authors_success_rate"] for row in summary["rows"]] == [53 / 54] * 4  # the spec's table
+    assert (tmp_path / "frontier.png").stat().st_size > 0
+    assert "lean+knots=2+interpolation=linear" in format_points(points)
+
+    def must_not_plan(*args, **kwargs):
+        raise AssertionError("a finished run was planned again")
+
+    monkeypatch.setattr(planner_module.Planner, "plan", must_not_plan)
+    again = run_frontier(tmp_path, **arguments)
+    assert [(p.returns, p.sim_steps, p.seconds) for p in again] == [(p.returns, p.sim_steps, p.seconds) for p in points]
