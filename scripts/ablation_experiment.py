@@ -3,7 +3,7 @@
 MPPI (kappa 20), modification 1 only (elites duplicated), modifications 1 + 2 (and carry-over)
 and the full TOPDM (1 + 2 + 3, sparse noise: the ``quick`` preset), all with quick's horizon 10,
 8 iterations and 200 rollouts, on ``--seeds`` seeds. Episodes run as Ray tasks of one CPU each
-(:func:`dexterity.cluster.map_runs`) and resume from their checkpoints, so running the command
+(:func:`dexterity.planning.runs.plan_runs`) and resume from their checkpoints, so running the command
 again finishes an interrupted experiment; a finished episode is never planned twice.
 
     .venv/bin/python scripts/ablation_experiment.py --results results/ablation-egg --seeds 2
@@ -21,11 +21,11 @@ import sys
 from pathlib import Path
 
 import dexterity  # noqa: F401
-from dexterity.cluster import LOCAL, map_runs
+from dexterity.cluster import LOCAL
 from dexterity.evaluation import format_table, method_of, plot_summary, summarise
 from dexterity.files import atomic_write_bytes
 from dexterity.planning.config import preset
-from dexterity.planning.runner import plan_episode
+from dexterity.planning.runs import Run, plan_runs
 from dexterity.provenance import library_versions, machine
 
 QUICK_BUDGET = {"horizon": 10, "iterations": 8, "population": 200}
@@ -62,25 +62,14 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    args.results.mkdir(parents=True, exist_ok=True)
-    jobs = [
-        {
-            "env_id": args.env_id,
-            "config": config,
-            "seed": seed,
-            "episode_steps": args.episode_steps,
-            "checkpoint": args.results / f"{args.env_id}_{config.name}_seed{seed}.npz",
-            "nthread": 1,
-            "progress": False,
-        }
-        for seed in range(args.seeds)
-        for config in configs.values()
+    runs = [
+        Run(args.env_id, config, seed, args.episode_steps) for seed in range(args.seeds) for config in configs.values()
     ]
 
     def describe(demo) -> str:
         return f"{method_of(demo)} seed {demo.seed}: solved {demo.solved}, return {sum(demo.rewards):.2f}"
 
-    demos = map_runs(plan_episode, jobs, cpus_per_run=1, address=args.ray, describe=describe, desc="episodes")
+    demos = plan_runs(runs, args.results, threads=1, ray=args.ray, describe=describe)
     label_of = {method_of(demo): label for demo, label in zip(demos, [*METHODS] * args.seeds)}
     rows = [dataclasses.replace(row, method=label_of[row.method]) for row in summarise(demos)]
     rows.sort(key=lambda row: list(METHODS).index(row.method))
