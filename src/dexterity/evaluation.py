@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,6 +57,20 @@ def summarise(demos: list[Demonstration]) -> list[Summary]:
             )
         )
     return rows
+
+
+def columns(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A plain-text table: each column as wide as its longest entry, the first left-aligned and
+    the rest right-aligned, a rule under the header."""
+    widths = [max(len(str(cell)) for cell in column) for column in zip(header, *rows)]
+
+    def line(cells: Sequence[str]) -> str:
+        return " ".join(
+            f"{c:<{w}s}" if i == 0 else f"{c:>{w}s}" for i, (c, w) in enumerate(zip(map(str, cells), widths))
+        )
+
+    top = line(header)
+    return "\n".join([top, "-" * len(top), *(line(row) for row in rows)])
 
 
 def format_table(rows: list[Summary]) -> str:

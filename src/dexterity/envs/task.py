@@ -121,19 +121,32 @@ class Task:
         family = spec.definition
         return cls(spec, build_model(family.layout, spec.object))
 
-    def _build_observation_index(self) -> np.ndarray:
-        """Indices into ``concat(qpos, qvel)`` that give the observation in the original order.
+    def observation_parts(self) -> list[tuple[str, str, np.ndarray]]:
+        """The observation in order, as ``(what, "qpos" or "qvel", indices into that array)``.
 
-        Two hands: each hand's qpos then qvel, then per object pos, quat, qvel. One hand (gym's
-        order): hand qpos, hand qvel, object qvel, object pose.
+        Two hands: each hand's qpos then qvel, then per object position, quaternion, linear and
+        angular velocity. One hand (gym's order): hand qpos, hand qvel, object velocities, object
+        position, quaternion. The observation index and the documented layout
+        (:mod:`dexterity.envs.layout`) are both made from this list.
         """
+        parts: list[tuple[str, str, np.ndarray]] = []
+        for h, (qpos, qvel) in enumerate(zip(self.hand_qpos, self.hand_qvel)):
+            hand = f"hand {h + 1}" if self.n_hands > 1 else "hand"
+            parts += [(f"{hand} joint positions", "qpos", qpos), (f"{hand} joint velocities", "qvel", qvel)]
+        for k, (qpos, qvel) in enumerate(zip(self.object_qpos, self.object_qvel)):
+            name = f"object {k + 1}" if self.n_objects > 1 else "object"
+            pose = [(f"{name} position", "qpos", qpos[:3]), (f"{name} orientation (quaternion w x y z)", "qpos", qpos[3:])]
+            velocity = [
+                (f"{name} linear velocity (world frame)", "qvel", qvel[:3]),
+                (f"{name} angular velocity (body frame)", "qvel", qvel[3:]),
+            ]
+            parts += pose + velocity if self.n_hands == 2 else velocity + pose
+        return parts
+
+    def _build_observation_index(self) -> np.ndarray:
+        """Indices into ``concat(qpos, qvel)`` that give the observation in the original order."""
         nq = self.model.nq
-        parts: list[np.ndarray] = []
-        for qpos, qvel in zip(self.hand_qpos, self.hand_qvel):
-            parts += [qpos, nq + qvel]
-        for qpos, qvel in zip(self.object_qpos, self.object_qvel):
-            parts += [qpos, nq + qvel] if self.n_hands == 2 else [nq + qvel, qpos]
-        return np.concatenate(parts)
+        return np.concatenate([index + (nq if kind == "qvel" else 0) for _, kind, index in self.observation_parts()])
 
     @property
     def action_size(self) -> int:

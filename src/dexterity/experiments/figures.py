@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dexterity.evaluation import Summary, plot_summary
+from dexterity.evaluation import Summary, columns, plot_summary
 from dexterity.experiments.budget import PAPER_RL_STEPS, paper_planner, planner_runs, rl_steps
 from dexterity.experiments.reference import AUTHORS
 from dexterity.files import atomic_write_json
@@ -237,23 +237,24 @@ def summary_rows(results: Sequence[MethodResult], with_authors: bool = True) -> 
 
 def format_results(results: Sequence[MethodResult]) -> str:
     """The table the command prints: ours per task and method, our budget beside the paper's."""
-    width = max([len("method"), *(len(r.method) for r in results)])
-    header = (
-        f"{'task':32s} {'method':{width}s} {'success':>8s} {'return':>15s} {'our steps':>10s} "
-        f"{'paper':>9s} {'authors':>14s}"
-    )
-    lines = [header, "-" * len(header)]
+    rows = []
     for r in results:
         ref = AUTHORS.get(r.env_id)
         authors = (
-            f"{ref.solved}/{ref.episodes} {ref.mean_return:5.1f}" if ref is not None and r.method == "TOPDM" else ""
+            f"{ref.solved}/{ref.episodes} {ref.mean_return:.1f}" if ref is not None and r.method == "TOPDM" else ""
         )
-        lines.append(
-            f"{r.env_id:32s} {r.method:{width}s} {r.success_rate:8.0%} "
-            f"{np.mean(r.returns):7.2f} ± {np.std(r.returns):5.2f} "
-            f"{np.mean(r.cost):10.3g} {r.paper_cost:9.3g} {authors:>14s}"
+        rows.append(
+            [
+                r.env_id,
+                r.method,
+                f"{r.success_rate:.0%}",
+                f"{np.mean(r.returns):.2f} ± {np.std(r.returns):.2f}",
+                f"{np.mean(r.cost):.3g}",
+                f"{r.paper_cost:.3g}",
+                authors,
+            ]
         )
-    return "\n".join(lines)
+    return columns(["task", "method", "success", "return", "our steps", "paper's", "authors"], rows)
 
 
 def write_outputs(spec, out: Path, results, budget, topdm_preset, planner_overrides, episode_steps) -> None:

@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from dexterity.data.demonstration import Demonstration
+from dexterity.evaluation import columns
 from dexterity.experiments.reference import AUTHORS
 from dexterity.files import atomic_write_json
 from dexterity.overrides import parse_preset_spec
-from dexterity.planning.config import preset, scaled_to_budget
+from dexterity.planning.config import budget_label, preset, scaled_to_budget
 from dexterity.planning.runs import Run, plan_runs
 from dexterity.provenance import library_versions, machine
 
@@ -150,20 +151,22 @@ def write_summary(out: Path, points: Sequence[Point]) -> dict:
 
 
 def format_points(points: Sequence[Point]) -> str:
-    width = max([len("method"), *(len(p.method) for p in points)])
-    header = (
-        f"{'task':22s} {'method':{width}s} {'budget':>7s} {'solved':>7s} {'return':>7s} {'authors':>13s}"
-        f" {'sim steps':>10s} {'s/ep':>7s}"
-    )
-    lines = [header, "-" * len(header)]
+    rows = []
     for p in points:
         ref = AUTHORS.get(p.env_id)
-        authors = "-" if ref is None else f"{ref.success_rate:4.0%} {ref.mean_return:5.1f}"
-        lines.append(
-            f"{p.env_id:22s} {p.method:{width}s} {p.budget / 1e6:6.2g}M {sum(p.solved):>3d}/{len(p.solved):<3d} "
-            f"{p.mean_return:7.2f} {authors:>13s} {np.mean(p.sim_steps):10.3g} {np.median(p.seconds):7.0f}"
+        rows.append(
+            [
+                p.env_id,
+                p.method,
+                budget_label(p.budget),
+                f"{sum(p.solved)}/{len(p.solved)}",
+                f"{p.mean_return:.2f}",
+                "-" if ref is None else f"{ref.success_rate:.0%} {ref.mean_return:.1f}",
+                f"{np.mean(p.sim_steps):.3g}",
+                f"{np.median(p.seconds):.0f}",
+            ]
         )
-    return "\n".join(lines)
+    return columns(["task", "method", "budget", "solved", "return", "authors", "sim steps", "s/ep"], rows)
 
 
 def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
