@@ -43,3 +43,18 @@ def test_frontier_end_to_end_resumes_without_replanning(tmp_path, monkeypatch):
     monkeypatch.setattr(planner_module.Planner, "plan", must_not_plan)
     again = run_frontier(tmp_path, **arguments)
     assert [(p.returns, p.sim_steps, p.seconds) for p in again] == [(p.returns, p.sim_steps, p.seconds) for p in points]
+
+
+def test_phases_split_an_episodes_cost_at_arrival_and_first_success():
+    from pathlib import Path
+
+    from dexterity.data.demonstration import load_demonstration
+    from dexterity.experiments.frontier import phase_costs
+
+    # session 1's quick episode: first success at step 23 (README), 792,000 simulated steps in all
+    demo = load_demonstration(Path(__file__).parents[1] / "results/topdm-quick-egg/EggHandOver-v0_quick_seed0.npz")
+    phases = phase_costs(demo)
+    assert phases["first_success_at_step"] == 23
+    assert phases["arrived_at_step"] <= 23
+    assert phases["transfer"] + phases["precision"] + phases["holding"] == 792_000
+    assert phases["holding"] == sum(demo.plan_sim_steps[23:])

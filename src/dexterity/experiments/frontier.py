@@ -46,6 +46,7 @@ class Point:
     returns: list[float]
     sim_steps: list[int]
     seconds: list[float]
+    phases: list[dict[str, float]] = dataclasses.field(default_factory=list)
 
     @property
     def success_rate(self) -> float:
@@ -103,6 +104,39 @@ def run_frontier(
     return points
 
 
+NEAR_GOAL = 0.05
+"""Metres from the goal position within which an object counts as arrived in the goal's hand."""
+
+
+def phase_costs(demo: Demonstration) -> dict[str, float]:
+    """Simulated steps spent in each phase of a goal task's episode, from what the run recorded.
+
+    ``transfer``: until every object is within :data:`NEAR_GOAL` of its goal position (thrown or
+    passed and caught by the goal's hand); ``precision``: from then until the first success;
+    ``holding``: the rest. A phase never reached gets the episode's remaining steps in the one
+    before it, so the three always add up to the episode's simulated steps.
+    """
+    from dexterity.envs.registry import make_planning_env
+    from dexterity.envs.rewards import pose_distances
+
+    task = make_planning_env(demo.env_id).task
+    nq = task.model.nq
+    qpos = np.asarray(demo.states)[:, 1 : 1 + nq]  # mjSTATE_INTEGRATION: time, then qpos
+    distance = pose_distances(task.achieved_goal(qpos), np.broadcast_to(demo.goal, (len(qpos), len(demo.goal))))[0]
+    arrived = np.flatnonzero(np.all(distance < NEAR_GOAL, axis=-1))
+    solved = np.flatnonzero(np.asarray(demo.success) == 1.0)
+    steps = np.asarray(demo.plan_sim_steps, dtype=float)
+    t_arrive = int(arrived[0]) if len(arrived) else len(steps)
+    t_success = max(int(solved[0]), t_arrive) if len(solved) else len(steps)
+    return {
+        "transfer": float(steps[:t_arrive].sum()),
+        "precision": float(steps[t_arrive:t_success].sum()),
+        "holding": float(steps[t_success:].sum()),
+        "arrived_at_step": t_arrive if len(arrived) else None,
+        "first_success_at_step": int(solved[0]) if len(solved) else None,
+    }
+
+
 def summarise_points(demos: Sequence[Demonstration], labels: Sequence[tuple[str, float]]) -> list[Point]:
     groups: dict[tuple[str, str, float], list[Demonstration]] = defaultdict(list)
     for demo, (method, budget) in zip(demos, labels):
@@ -117,6 +151,7 @@ def summarise_points(demos: Sequence[Demonstration], labels: Sequence[tuple[str,
             returns=[float(sum(d.rewards)) for d in group],
             sim_steps=[int(sum(d.plan_sim_steps)) for d in group],
             seconds=[float(sum(d.plan_seconds)) for d in group],
+            phases=[phase_costs(d) for d in group],
         )
         for (env_id, method, budget), group in sorted(groups.items())
     ]
