@@ -28,6 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="CPUs per run")
     parser.add_argument("--ray", default=LOCAL, help="Ray address; 'none' plans in this process")
+    parser.add_argument("--summarise-only", action="store_true", help="plan nothing: summarise the finished runs")
     args = parser.parse_args(argv)
     try:
         points = run_frontier(
@@ -38,6 +39,7 @@ def main(argv: list[str] | None = None) -> int:
             range(args.first_seed, args.first_seed + args.seeds),
             args.threads,
             None if args.ray == "none" else args.ray,
+            plan=not args.summarise_only,
         )
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)

@@ -43,6 +43,9 @@ def test_frontier_end_to_end_resumes_without_replanning(tmp_path, monkeypatch):
     monkeypatch.setattr(planner_module.Planner, "plan", must_not_plan)
     again = run_frontier(tmp_path, **arguments)
     assert [(p.returns, p.sim_steps, p.seconds) for p in again] == [(p.returns, p.sim_steps, p.seconds) for p in points]
+    # summarising only: a budget never planned is left out, nothing is planned
+    finished = run_frontier(tmp_path, **{**arguments, "budgets": [300, 600, 900]}, plan=False)
+    assert [(p.method, p.budget) for p in finished] == [(p.method, p.budget) for p in points]
 
 
 def test_phases_split_an_episodes_cost_at_arrival_and_first_success():

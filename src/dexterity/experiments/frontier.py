@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dexterity.data.demonstration import Demonstration
+from dexterity.data.demonstration import Demonstration, load_demonstration
 from dexterity.evaluation import columns
 from dexterity.experiments.reference import AUTHORS
 from dexterity.files import atomic_write_json
@@ -93,15 +93,28 @@ def run_frontier(
     progress: bool = True,
     overrides: dict[str, object] | None = None,
     episode_steps: int | None = None,
+    plan: bool = True,
 ) -> list[Point]:
-    """Plan every point (resuming), then write ``summary.json`` and ``frontier.png`` into ``out``."""
+    """Plan every point (resuming), then write ``summary.json`` and ``frontier.png`` into ``out``.
+
+    With ``plan=False`` nothing is planned: the summary and figure hold the runs finished so far
+    (an interrupted experiment's state, to look at while the rest waits).
+    """
     out = Path(out)
     planned = frontier_runs(tasks, methods, budgets, seeds, overrides, episode_steps)
-    demos = plan_runs([run for run, _, _ in planned], out, threads, progress, ray)
+    if plan:
+        demos = plan_runs([run for run, _, _ in planned], out, threads, progress, ray)
+    else:
+        planned = [item for item in planned if _finished(item[0], out)]
+        demos = [load_demonstration(run.path(out)) for run, _, _ in planned]
     points = summarise_points(demos, [(method, budget) for _, method, budget in planned])
     write_summary(out, points)
     plot_frontier(points, out / "frontier.png")
     return points
+
+
+def _finished(run: Run, out: Path) -> bool:
+    return run.path(out).is_file() and load_demonstration(run.path(out)).steps == run.steps
 
 
 NEAR_GOAL = 0.05
