@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier --seeds 3
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier-screen \\
-        --methods lean lean+knots=0 --budgets 0.5e6 --seeds 1
+        --methods adaptive spline+knots=0 --budgets 0.5e6 --seeds 1
 
 Plans every task x method x budget x seed as Ray tasks of ``--threads`` CPUs on this machine (or
 ``--ray ADDRESS``), resuming every run from its file, then writes ``summary.json`` and

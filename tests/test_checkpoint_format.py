@@ -13,7 +13,7 @@ from dexterity.planning.config import preset
 from dexterity.planning.runner import plan_episode
 
 # every option that adds planner state: kept elites (arrays) and the iteration bank (a number)
-LEAN = preset("lean", horizon=3, knots=3, population=40, iterations=2, patience=1, budget_bank=True)
+LEAN = preset("spline", horizon=3, knots=3, population=40, iterations=2, patience=1, budget_bank=True)
 STEPS = 4
 
 

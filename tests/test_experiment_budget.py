@@ -43,7 +43,7 @@ def test_a_fraction_scales_the_simulated_steps_and_nothing_else():
 
 
 def test_another_preset_gets_the_same_number_of_steps():
-    lean = method_config("TOPDM", "EggHandOver-v0", 0.025, topdm_preset="lean")
+    lean = method_config("TOPDM", "EggHandOver-v0", 0.025, topdm_preset="spline")
     assert lean.knots == 5 and abs(lean.nominal_sim_steps(50) - 0.025 * 20_200_000) < 0.05 * 0.025 * 20_200_000
 
 

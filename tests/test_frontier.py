@@ -21,7 +21,7 @@ def test_runs_are_scaled_to_each_budget_and_named_after_it():
 def test_frontier_end_to_end_resumes_without_replanning(tmp_path, monkeypatch):
     arguments = dict(
         tasks=["EggHandOver-v0"],
-        methods=["quick", "lean+knots=2+interpolation=linear"],
+        methods=["quick", "spline+knots=2+interpolation=linear"],
         budgets=[300, 600],
         seeds=[0],
         progress=False,
@@ -29,13 +29,13 @@ def test_frontier_end_to_end_resumes_without_replanning(tmp_path, monkeypatch):
         episode_steps=2,
     )
     points = run_frontier(tmp_path, **arguments)
-    lean = "lean+knots=2+interpolation=linear"
-    assert [(p.method, p.budget) for p in points] == [(lean, 300), (lean, 600), ("quick", 300), ("quick", 600)]
+    spline = "spline+knots=2+interpolation=linear"
+    assert [(p.method, p.budget) for p in points] == [("quick", 300), ("quick", 600), (spline, 300), (spline, 600)]
     assert all(p.sim_steps[0] > 0 and len(p.returns) == 1 for p in points)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert [row["authors_success_rate"] for row in summary["rows"]] == [53 / 54] * 4  # the spec's table
     assert (tmp_path / "frontier.png").stat().st_size > 0
-    assert "lean+knots=2+interpolation=linear" in format_points(points)
+    assert "spline+knots=2+interpolation=linear" in format_points(points)
 
     def must_not_plan(*args, **kwargs):
         raise AssertionError("a finished run was planned again")

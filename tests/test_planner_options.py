@@ -48,7 +48,7 @@ def test_population_decays_per_iteration_down_to_two_per_elite():
 
 
 def test_nominal_budget_counts_what_an_episode_simulates():
-    config = preset("lean", horizon=3, knots=3, population=40, iterations=2, population_decay=1.5)
+    config = preset("spline", horizon=3, knots=3, population=40, iterations=2, population_decay=1.5)
     demo = plan_episode("EggHandOver-v0", config, seed=0, episode_steps=5, progress=False, nthread=1)
     assert sum(demo.plan_sim_steps) == config.nominal_sim_steps(5)
 
@@ -145,10 +145,14 @@ def test_one_knot_per_step_plans_exactly_as_the_per_step_search(interpolation):
 
 def test_options_are_off_in_every_preset_of_the_paper():
     for name, config in PRESETS.items():
-        if name != "lean":
+        if name not in ("spline", "adaptive"):
             assert not config.uses_sample_efficiency_options, name
             assert not set(config.record()) & set(SAMPLE_EFFICIENCY), name  # their files read as before
-    assert {"knots", "interpolation", "noise_exponent", "keep_elites"} <= set(PRESETS["lean"].record())
+    assert {"knots", "interpolation", "noise_exponent", "keep_elites"} <= set(PRESETS["spline"].record())
+    assert (
+        PRESETS["adaptive"].with_overrides(patience=0, stop_when_held=False, budget_bank=False, name="quick")
+        == PRESETS["quick"]
+    )  # quick's search, only the budget adapts
 
 
 @pytest.mark.parametrize(
@@ -173,8 +177,8 @@ def test_impossible_option_settings_are_refused_with_the_reason(settings, messag
 
 
 @pytest.mark.parametrize("threads", [1, 2])
-def test_lean_plans_are_deterministic_at_any_thread_count(threads):
-    config = preset("lean", horizon=4, knots=3, population=40, iterations=2, patience=1, budget_bank=True)
+def test_spline_plans_are_deterministic_at_any_thread_count(threads):
+    config = preset("spline", horizon=4, knots=3, population=40, iterations=2, patience=1, budget_bank=True)
     reference = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=1)
     demo = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=threads)
     np.testing.assert_array_equal(demo.actions, reference.actions)

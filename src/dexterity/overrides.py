@@ -26,7 +26,7 @@ def parse_overrides(pairs: Sequence[str]) -> dict[str, object]:
 
 
 def parse_preset_spec(spec: str) -> tuple[str, dict[str, object]]:
-    """``"lean+patience=2+stop_when_held=True"`` -> ``("lean", {"patience": 2, "stop_when_held": True})``:
+    """``"spline+patience=2+stop_when_held=True"`` -> ``("spline", {"patience": 2, "stop_when_held": True})``:
     a preset and its overrides in one word, as run names spell them."""
     name, *pairs = spec.split("+")
     return name, parse_overrides(pairs)

@@ -30,7 +30,7 @@ from dexterity.provenance import library_versions, machine
 
 DEVELOPMENT_TASKS = ("EggHandOver-v0", "PenHandOver-v0", "EggCatchUnderarm-v0")
 BUDGETS = (0.25e6, 0.5e6, 1e6, 2e6)
-METHODS = ("quick", "paper", "lean")
+METHODS = ("quick", "paper", "adaptive")
 TWO_HAND_TRAJECTORIES = 300  # the authors' published two-hand set: 50 + 54 + 50 + 66 + 50 + 30 files
 
 
@@ -68,7 +68,7 @@ def frontier_runs(
     """Every (run, method, budget), budgets outermost so the cheap points finish first.
 
     A method is a preset name, or a preset with overrides spelt as run names spell them
-    (``lean+patience=2``); ``overrides`` apply to every method.
+    (``spline+patience=2``); ``overrides`` apply to every method.
     """
     runs = []
     for budget in budgets:

@@ -242,9 +242,15 @@ PRESETS: dict[str, PlannerConfig] = {
     ),
     # a 2-core laptop: 1/25 of the paper's rollouts (about 0.8M environment steps per 50-step episode)
     "quick": PAPER.with_overrides(horizon=10, iterations=8, population=200, name="quick"),
-    # sample-efficient TOPDM: a 20-step horizon over 5 cubic knots, coloured noise, elites carried
-    # across control steps and few iterations per step (population set by the budget)
-    "lean": PAPER.with_overrides(
+    # quick's search with an adaptive budget: a plan stops after 3 iterations without improvement
+    # or once it holds the goal over its horizon, and later plans that still improve spend the
+    # saved iterations (the frontier's candidate; its population is set by the budget)
+    "adaptive": PAPER.with_overrides(
+        horizon=10, iterations=8, population=200, patience=3, stop_when_held=True, budget_bank=True, name="adaptive"
+    ),
+    # a 20-step horizon over 5 cubic knots, coloured noise and elites carried across steps: screened
+    # at 0.5M steps on EggHandOver and PenHandOver and left behind (see the README's frontier)
+    "spline": PAPER.with_overrides(
         horizon=20,
         iterations=4,
         population=120,
@@ -253,7 +259,7 @@ PRESETS: dict[str, PlannerConfig] = {
         interpolation="cubic",
         noise_exponent=2.0,
         keep_elites=4,
-        name="lean",
+        name="spline",
     ),
     # ablations of section 5.3: modification 1 only; 1 + 2; all three (= paper)
     "ablation-mod1": PAPER.with_overrides(carry_over=False, noise_frac=1.0, name="ablation-mod1"),
