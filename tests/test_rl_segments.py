@@ -73,7 +73,9 @@ def test_segment_kinds_follow_the_seeded_stream_and_decay(points):
     counts = {"demo": 0, "reset": 0, "episode": 0}
     for k in range(30):
         _, info = env.reset(seed=11 if k == 0 else None)
-        expected = schedule.kind(float(rng.random()), k, k)
+        # by hand: both probabilities decayed once per segment before it, demo first, then reset
+        u, p_demo, p_reset = float(rng.random()), 0.5 * 0.9**k, 0.3 * 0.9**k
+        expected = "demo" if u < p_demo else "reset" if u < p_demo + p_reset else "episode"
         assert info["segment"] == expected, k
         if expected == "demo":
             assert info["restart_index"] == int(rng.integers(len(points)))
