@@ -20,7 +20,6 @@ Running the same command again resumes interrupted runs and skips finished ones.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import multiprocessing
 import sys
@@ -31,13 +30,13 @@ from pathlib import Path
 from typing import Any
 
 import dexterity  # noqa: F401
-from dexterity.files import atomic_write_json
+from dexterity.files import atomic_write_json, read_json_object
 from dexterity.overrides import parse_overrides
 from dexterity.provenance import library_versions, machine
 from dexterity.rl import PRESETS, td3_preset, train
 from dexterity.rl.curves import EvalRecord, plot_curves, read_curves, write_curves
 from dexterity.rl.throughput import Throughput
-from dexterity.rl.trainer import CURVE_CSV, PAPER_TOTAL_STEPS, SUMMARY
+from dexterity.rl.trainer import CURVE_CSV, PAPER_TOTAL_STEPS, SUMMARY, read_summary
 
 ENV_ID = "PenSpin-v0"
 EPISODE_STEPS = 250
@@ -100,7 +99,7 @@ def earlier_wall_seconds(results: Path) -> list[float]:
     path = results / "summary.json"
     if not path.is_file():
         return []
-    summary = json.loads(path.read_text())
+    summary = read_json_object(path, ("wall_seconds",), "delete it to start the experiment's timing afresh")
     return summary.get("wall_seconds_by_invocation", [summary["wall_seconds"]])
 
 
@@ -116,7 +115,7 @@ def summarise(args: argparse.Namespace, steps: int, wall_seconds: list[float]) -
             if not (run_dir / SUMMARY).is_file():
                 continue
             (runs,) = read_curves(run_dir / CURVE_CSV).values()
-            summary = json.loads((run_dir / SUMMARY).read_text())
+            summary = read_summary(run_dir / SUMMARY)
             groups[label].append(runs[0])
             records.append(_run_record(seed, runs[0], summary))
             total = total + Throughput.from_dict(summary["throughput"])

@@ -59,3 +59,41 @@ def scdm_data() -> Path:
         reason = f"the authors' published data is not at {folder} (set {SHARED_DATA_VARIABLE} to the folder of scdm/)"
         pytest.skip(reason)
     return folder
+
+
+@pytest.fixture(scope="session")
+def tiny_td3():
+    """A TD3 configuration that trains in seconds: plain TD3 (no demonstrations), tiny networks and
+    buffer, an evaluation of one episode and a checkpoint every 20 steps."""
+    pytest.importorskip("torch")
+    pytest.importorskip("stable_baselines3")
+    from dexterity.rl import td3_preset
+
+    return td3_preset("td3-only").with_overrides(
+        hidden_sizes=(8,), batch_size=8, learning_starts=10, buffer_size=100, eval_every=20, eval_episodes=1,
+        checkpoint_every=20,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def tiny_td3_run(tiny_td3, tmp_path_factory):
+    """The folder of a finished 20-step ``tiny_td3`` run on PenSpin-v0 (seed 0): copy it to change it.
+
+    The process-wide generators are left as they were: training seeds and advances them.
+    """
+    import random
+
+    import numpy as np
+    import torch
+
+    from dexterity.rl import train
+
+    out = tmp_path_factory.mktemp("tiny_td3_run")
+    states = random.getstate(), np.random.get_state(), torch.get_rng_state()
+    try:
+        train("PenSpin-v0", tiny_td3, [], seed=0, out_dir=out, total_steps=20)
+    finally:
+        random.setstate(states[0])
+        np.random.set_state(states[1])
+        torch.set_rng_state(states[2])
+    return out

@@ -145,7 +145,7 @@ def test_one_knot_per_step_plans_exactly_as_the_per_step_search(interpolation):
 
 def test_options_are_off_in_every_preset_of_the_paper():
     for name, config in PRESETS.items():
-        if name not in ("spline", "adaptive"):
+        if name not in ("spline", "adaptive", "icem"):
             assert not config.uses_sample_efficiency_options, name
             assert not set(config.record()) & set(SAMPLE_EFFICIENCY), name  # their files read as before
     assert {"knots", "interpolation", "noise_exponent", "keep_elites"} <= set(PRESETS["spline"].record())

@@ -28,10 +28,17 @@ checkpoint_planner  ()               optional, a planner's resume state, JSON: `
                                      (nu numbers), ``rng`` (NumPy bit-generator state),
                                      ``has_best``, ``has_elites``, ``bank`` (banked iterations)
 checkpoint_previous (knots, nu)      optional (with ``checkpoint_planner``): the last plan's best
-_best                                decision variables; ``(0,)`` before the first plan
-checkpoint_previous (k, knots, nu)   optional (when ``has_elites``): the elites it kept
+_best                                decision variables, in [-1, 1]; ``(0,)`` before the first plan
+checkpoint_previous (k, knots, nu)   optional (when ``has_elites``): the elites it kept, in [-1, 1]
 _elites
 =================== ================ ==========================================================
+
+Every number must be finite (``plan_seconds`` may be NaN where unknown, as in files converted from
+the SCDM authors' data), and in range where the table gives one: ``actions`` in [-1, 1],
+``success`` (and ``success_per_object``) 0 or 1, ``plan_iterations``, ``plan_sim_steps`` and
+``plan_seconds`` >= 0, ``layout`` positive (and a MuJoCo model's: nv <= nq, 1 + nq + nv <= nstate),
+``goal`` the task's size (7 numbers per object; none for PenSpin and Humanoid). Texts are 0-d
+unicode arrays; ``config``, ``versions`` and ``checkpoint_planner`` JSON objects.
 
 Files without the optional keys load as before; a file that has one is validated like the rest,
 and a key the format does not list is refused (it would otherwise be dropped on the next save).
@@ -43,7 +50,6 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,7 +76,7 @@ _ARRAYS = (
 _STRINGS = ("format", "env_id", "config", "versions")
 PER_OBJECT = "success_per_object"  # an optional key
 CHECKPOINT_KEYS = ("checkpoint_planner", "checkpoint_previous_best", "checkpoint_previous_elites")
-_CHECKPOINT_META = {"previous_action": list, "rng": dict, "has_best": bool}
+_CHECKPOINT_META = {"previous_action": list, "rng": dict, "has_best": bool}  # required; has_elites, bank optional
 
 
 class DemonstrationError(ValueError):
@@ -157,8 +163,118 @@ def all_objects_success(per_object: np.ndarray) -> np.ndarray:
     return np.all(np.asarray(per_object) == 1, axis=-1).astype(np.float64)
 
 
+@dataclass(frozen=True)
+class _Field:
+    """What the format table says of one numeric key: integer or real, its shape, its range (all are finite).
+
+    ``shape`` holds numbers and the names of sizes known from the file: ``T`` (steps, from
+    ``actions``), ``nu``/``nstate`` (from ``layout``), ``goal`` (the task's) and ``iterations``
+    (the sum of ``plan_iterations``). ``nan_unknown``: NaN marks a value not recorded (a converted
+    file's ``plan_seconds``); anything else must still be finite and in range.
+    """
+
+    integer: bool
+    shape: tuple[int | str, ...]
+    low: float | None = None
+    high: float | None = None
+    values: tuple[float, ...] | None = None
+    nan_unknown: bool = False
+
+
+# every numeric key of the format table but layout and version, which are read first, in the order checked
+_NUMBERS: dict[str, _Field] = {
+    "seed": _Field(True, ()),
+    "initial_state": _Field(False, ("nstate",)),
+    "goal": _Field(False, ("goal",)),
+    "actions": _Field(False, ("T", "nu"), low=-1.0, high=1.0),
+    "states": _Field(False, ("T", "nstate")),
+    "rewards": _Field(False, ("T",)),
+    "success": _Field(False, ("T",), values=(0.0, 1.0)),
+    "plan_iterations": _Field(True, ("T",), low=0),
+    "plan_best_scores": _Field(False, ("iterations",)),
+    "plan_seconds": _Field(False, ("T",), low=0.0, nan_unknown=True),
+    "plan_sim_steps": _Field(True, ("T",), low=0),
+}
+_JSON_OBJECTS = ("config", "versions")
+
+
+def _read(path: Path) -> dict[str, np.ndarray]:
+    """Every array of the archive; whatever goes wrong in NumPy, zipfile or zlib is this file's fault."""
+    try:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise _fail(path, f"a single .npy array ({_describe(loaded)}), not an .npz demonstration")
+        with loaded as archive:
+            return {key: archive[key] for key in archive.files}
+    except DemonstrationError:
+        raise
+    except Exception as error:  # zipfile.BadZipFile, zlib.error, ValueError, EOFError, NotImplementedError, ...
+        why = f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
+        raise _fail(path, f"not a readable .npz demonstration (truncated or corrupt?): {why}") from None
+
+
+def _is_text(value: np.ndarray) -> bool:
+    return value.dtype.kind == "U" and value.ndim == 0
+
+
+def _describe(value: np.ndarray) -> str:
+    return f"{value.dtype} of shape {value.shape}"
+
+
+def _text(path: Path, arrays: dict[str, np.ndarray], key: str) -> str:
+    value = arrays[key]
+    if not _is_text(value):
+        raise _fail(path, f"{key} must be a text (a 0-d unicode array), not {_describe(value)}")
+    return str(value)
+
+
+def _json_object(path: Path, text: str, key: str) -> dict:
+    try:
+        value = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as error:
+        raise _fail(path, f"{key} is not valid JSON: {error}") from None
+    if not isinstance(value, dict):
+        raise _fail(path, f"{key} must hold a JSON object, not a JSON {type(value).__name__}")
+    return value
+
+
+def _integer(path: Path, arrays: dict[str, np.ndarray], key: str) -> int:
+    value = arrays[key]
+    if value.dtype.kind not in "iu" or value.ndim != 0:
+        raise _fail(path, f"{key} must be an integer (a 0-d integer array), not {_describe(value)}")
+    return int(value)
+
+
+def _check_number(path: Path, key: str, value: np.ndarray, spec: _Field, sizes: dict[str, int]) -> None:
+    kinds, what = ("iu", "integers") if spec.integer else ("iuf", "numbers")
+    if value.dtype.kind not in kinds:
+        raise _fail(path, f"{key} must hold {what}, not {value.dtype}")
+    shape = tuple(sizes[d] if isinstance(d, str) else d for d in spec.shape)
+    if value.shape != shape:
+        raise _fail(path, f"{key} has shape {value.shape}, expected {shape}")
+    known = value[~np.isnan(value)] if spec.nan_unknown and value.dtype.kind == "f" else value
+    if not np.isfinite(known).all():
+        raise _fail(path, f"{key} holds {'inf' if spec.nan_unknown else 'NaN or inf'}")
+    if spec.values is not None and not np.isin(known, spec.values).all():
+        raise _fail(path, f"{key} holds values other than {' and '.join(f'{v:g}' for v in spec.values)}")
+    if (spec.low is not None and (known < spec.low).any()) or (spec.high is not None and (known > spec.high).any()):
+        where = f"outside [{spec.low:g}, {spec.high:g}]" if spec.high is not None else f"below {spec.low:g}"
+        raise _fail(path, f"{key} holds values {where}")
+
+
+def _goal_size(env_id: str) -> int:
+    from dexterity.envs.registry import TASKS
+
+    if env_id not in TASKS:
+        return 0  # the other planning environments (Humanoid) have no goal
+    family = TASKS[env_id].definition
+    return 7 * family.n_objects if family.has_goal else 0
+
+
 def _check_per_object(path: Path, arrays: dict[str, np.ndarray]) -> None:
     per_object, steps = arrays[PER_OBJECT], len(arrays["actions"])
+    if per_object.dtype.kind not in "iuf":
+        raise _fail(path, f"{PER_OBJECT} must hold numbers, not {per_object.dtype}")
     if per_object.ndim != 2 or len(per_object) != steps or per_object.shape[1] < 1:
         raise _fail(path, f"{PER_OBJECT} has shape {per_object.shape}, expected ({steps}, objects)")
     if not np.isin(per_object, (0, 1)).all():
@@ -168,47 +284,46 @@ def _check_per_object(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def load_arrays(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Every array of a demonstration file, validated; extra keys (checkpoints) are kept."""
+    """Every array of a demonstration file, validated; the optional keys (checkpoint, per object) are kept.
+
+    Each key of the format table is checked for its dtype, shape, finiteness and range; a file
+    that fails any check, or that NumPy cannot read at all, raises :class:`DemonstrationError`
+    naming the file and the key.
+    """
     path = Path(path)
     if not path.is_file():
         raise _fail(path, "no such file")
-    try:
-        with np.load(path, allow_pickle=False) as archive:
-            arrays = {key: archive[key] for key in archive.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as error:
-        raise _fail(path, f"not a readable .npz demonstration (truncated or corrupt?): {error}") from None
+    arrays = _read(path)
+    if "format" in arrays and not (_is_text(arrays["format"]) and str(arrays["format"]) == FORMAT):
+        shown = repr(str(arrays["format"])) if _is_text(arrays["format"]) else _describe(arrays["format"])
+        raise _fail(path, f"not a dexterity demonstration (format {shown})")
     missing = [k for k in (*_ARRAYS, *_STRINGS, "version", "seed") if k not in arrays]
-    if "format" in arrays and str(arrays["format"]) != FORMAT:
-        raise _fail(path, f"not a dexterity demonstration (format {str(arrays['format'])!r})")
     if missing:
         raise _fail(path, f"not a dexterity demonstration: missing {', '.join(missing)}")
-    version = int(arrays["version"])
+    version = _integer(path, arrays, "version")
     if version != FORMAT_VERSION:
         raise _fail(path, f"format version {version}; this dexterity reads version {FORMAT_VERSION}")
     from dexterity.envs.registry import PLANNING_ENV_IDS
 
-    env_id = str(arrays["env_id"])
+    env_id = _text(path, arrays, "env_id")
     if env_id not in PLANNING_ENV_IDS:
         raise _fail(path, f"unknown environment id {env_id!r}")
-    nq, nv, nu, nstate = (int(x) for x in arrays["layout"])
-    steps = len(arrays["actions"])
-    expected = {
-        "initial_state": (nstate,),
-        "actions": (steps, nu),
-        "states": (steps, nstate),
-        "rewards": (steps,),
-        "success": (steps,),
-        "plan_iterations": (steps,),
-        "plan_seconds": (steps,),
-        "plan_sim_steps": (steps,),
-        "plan_best_scores": (int(arrays["plan_iterations"].sum()) if arrays["plan_iterations"].size else 0,),
-    }
-    for key, shape in expected.items():
-        if arrays[key].shape != shape:
-            raise _fail(path, f"{key} has shape {arrays[key].shape}, expected {shape}")
-    for key in ("initial_state", "actions", "states"):
-        if not np.isfinite(arrays[key]).all():
-            raise _fail(path, f"{key} holds NaN or inf")
+    layout = arrays["layout"]
+    _check_number(path, "layout", layout, _Field(True, (4,), low=1), {})
+    nq, nv, nu, nstate = (int(x) for x in layout)
+    if nv > nq or 1 + nq + nv > nstate:  # a quaternion has 4 positions and 3 velocities; the state holds time, both
+        shown = (nq, nv, nu, nstate)
+        raise _fail(path, f"layout (nq, nv, nu, nstate) {shown} is no MuJoCo model's (nv <= nq, nq + nv < nstate)")
+    actions = arrays["actions"]
+    if actions.ndim != 2 or actions.shape[1] != nu:
+        raise _fail(path, f"actions has shape {actions.shape}, expected (steps, {nu})")
+    sizes = {"T": len(actions), "nu": nu, "nstate": nstate, "goal": _goal_size(env_id)}
+    for key, spec in _NUMBERS.items():
+        if key == "plan_best_scores":  # a Python sum: no overflow, whatever the file holds
+            sizes["iterations"] = sum(arrays["plan_iterations"].tolist())
+        _check_number(path, key, arrays[key], spec, sizes)
+    for key in _JSON_OBJECTS:
+        _json_object(path, _text(path, arrays, key), key)
     if PER_OBJECT in arrays:
         _check_per_object(path, arrays)
     unknown = sorted(set(arrays) - {*_ARRAYS, *_STRINGS, "version", "seed", PER_OBJECT, *CHECKPOINT_KEYS})
@@ -219,29 +334,55 @@ def load_arrays(path: str | os.PathLike) -> dict[str, np.ndarray]:
     return arrays
 
 
+def _finite_numbers(values: object, count: int, low: float, high: float) -> bool:
+    """``values`` is a list of ``count`` finite JSON numbers (not booleans) in [low, high]."""
+    return (
+        isinstance(values, list)
+        and len(values) == count
+        and all(isinstance(x, int | float) and not isinstance(x, bool) and low <= x <= high for x in values)
+    )
+
+
 def _check_checkpoint(path: Path, arrays: dict[str, np.ndarray], nu: int) -> None:
+    """The planner's resume state (the ``checkpoint_*`` keys): every field present, typed, shaped and finite."""
     if "checkpoint_planner" not in arrays or "checkpoint_previous_best" not in arrays:
         raise _fail(path, "a checkpoint needs both checkpoint_planner and checkpoint_previous_best")
-    try:
-        meta = json.loads(str(arrays["checkpoint_planner"]))
-    except json.JSONDecodeError as error:
-        raise _fail(path, f"checkpoint_planner is not valid JSON: {error}") from None
-    if not isinstance(meta, dict) or any(not isinstance(meta.get(k), t) for k, t in _CHECKPOINT_META.items()):
+    meta = _json_object(path, _text(path, arrays, "checkpoint_planner"), "checkpoint_planner")
+    if any(not isinstance(meta.get(k), t) for k, t in _CHECKPOINT_META.items()):
         raise _fail(path, f"checkpoint_planner must hold {', '.join(_CHECKPOINT_META)}")
-    previous = np.asarray(meta["previous_action"], dtype=object)
-    if previous.shape != (nu,) or not all(isinstance(x, int | float) and np.isfinite(x) for x in previous):
-        raise _fail(path, f"checkpoint_planner's previous_action must be {nu} finite numbers")
+    if not _finite_numbers(meta["previous_action"], nu, -1.0, 1.0):
+        raise _fail(path, f"checkpoint_planner's previous_action must be {nu} finite numbers in [-1, 1]")
+    if not isinstance(meta.get("has_elites", False), bool):
+        raise _fail(path, "checkpoint_planner's has_elites must be true or false")
+    bank = meta.get("bank", 0)
+    if not isinstance(bank, int) or isinstance(bank, bool) or bank < 0:
+        raise _fail(path, f"checkpoint_planner's bank must be a whole number >= 0, not {bank!r}")
+    try:
+        np.random.PCG64().state = meta["rng"]  # the planner's generator: it must take the state
+    except (TypeError, ValueError, KeyError, OverflowError, AttributeError) as error:
+        raise _fail(path, f"checkpoint_planner's rng is not a NumPy PCG64 state: {error}") from None
     best = arrays["checkpoint_previous_best"]
     if meta["has_best"] != (best.size > 0) or (best.size and (best.ndim != 2 or best.shape[1] != nu)):
         raise _fail(path, f"checkpoint_previous_best has shape {best.shape}, not (knots, {nu}) as has_best says")
+    if not best.size and best.shape != (0,):
+        raise _fail(path, f"checkpoint_previous_best has shape {best.shape}; without a best plan it is (0,)")
     elites = arrays.get("checkpoint_previous_elites")
     if bool(meta.get("has_elites")) != (elites is not None):
         raise _fail(path, "checkpoint_previous_elites is missing or present against has_elites")
-    if elites is not None and (elites.ndim != 3 or elites.shape[2] != nu):
-        raise _fail(path, f"checkpoint_previous_elites has shape {elites.shape}, not (k, knots, {nu})")
+    if elites is not None:
+        knots = best.shape[0] if best.size else None  # the elites are plans of the best one's length
+        if (
+            elites.ndim != 3
+            or not len(elites)
+            or elites.shape[2] != nu
+            or elites.shape[1] != (knots or elites.shape[1])
+        ):
+            raise _fail(path, f"checkpoint_previous_elites has shape {elites.shape}, not (k, {knots or 'knots'}, {nu})")
     for key in ("checkpoint_previous_best", "checkpoint_previous_elites"):
         if key in arrays and (arrays[key].dtype.kind != "f" or not np.isfinite(arrays[key]).all()):
             raise _fail(path, f"{key} must hold finite floating-point numbers")
+        if key in arrays and (np.abs(arrays[key]) > 1.0).any():  # the planner's samples are clipped to [-1, 1]
+            raise _fail(path, f"{key} holds values outside [-1, 1]")
 
 
 def load_demonstration(path: str | os.PathLike, model=None) -> Demonstration:

@@ -33,7 +33,6 @@ import math
 import os
 import pickletools
 import re
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -525,7 +524,7 @@ def check_record(path: str | os.PathLike[str], record: dict[str, np.ndarray]) ->
         raise fail(f"{kind} record lacks {', '.join(missing)}")
     for key, spec in schema.items():
         value = record[key]
-        if value.ndim not in spec.ranks or not np.issubdtype(value.dtype, np.number):
+        if value.ndim not in spec.ranks or not np.issubdtype(value.dtype, np.number) or value.dtype.kind == "c":
             ranks = " or ".join(map(str, spec.ranks))
             raise fail(f"{key} is not a numeric array of rank {ranks} (shape {value.shape})")
     steps = len(record["actions"])
@@ -546,7 +545,7 @@ def check_record(path: str | os.PathLike[str], record: dict[str, np.ndarray]) ->
             or iterations.sum() != len(record["best_rewards_it"])
         ):
             raise fail("best_rewards_it_len does not split best_rewards_it into per-step runs")
-    for key in ("time", "qpos", "qvel", "actions"):
+    for key in schema:  # every number of a record must be finite
         if not np.isfinite(record[key]).all():
             raise fail(f"{key} holds NaN or inf")
     return kind
@@ -560,6 +559,8 @@ def _stack(values: Any, what: str, path: str, spec: _Field) -> np.ndarray:
     try:
         if isinstance(values, list):
             values = np.stack([np.asarray(v) for v in values]) if values else np.zeros((0,) * spec.ranks[0])
+        if np.asarray(values).dtype.kind == "c":  # a cast to real would drop the imaginary part silently
+            raise ValueError("it holds complex numbers")
         return np.asarray(values, dtype=spec.dtype)
     except (ValueError, TypeError) as exc:
         raise ScdmFormatError(f"{path}: field {what!r} is not a numeric array: {exc}") from None
@@ -641,7 +642,7 @@ def read_scdm_record(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     try:
         with np.load(path, allow_pickle=False) as archive:
             record = {key: archive[key] for key in archive.files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as error:
+    except Exception as error:  # zipfile, zlib and NumPy raise many types for a damaged archive
         raise ScdmFormatError(f"{path}: not a readable .npz file (truncated or corrupt?): {error}") from None
     if "format" in record:
         raise ScdmFormatError(f"{path}: already a converted demonstration (format {str(record['format'])!r})")

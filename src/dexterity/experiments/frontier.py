@@ -30,7 +30,7 @@ from dexterity.provenance import library_versions, machine
 
 DEVELOPMENT_TASKS = ("EggHandOver-v0", "PenHandOver-v0", "EggCatchUnderarm-v0")
 BUDGETS = (0.25e6, 0.5e6, 1e6, 2e6)
-METHODS = ("quick", "paper", "adaptive")
+METHODS = ("quick", "paper", "adaptive", "icem")
 TWO_HAND_TRAJECTORIES = 300  # the authors' published two-hand set: 50 + 54 + 50 + 66 + 50 + 30 files
 
 

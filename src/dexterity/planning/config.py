@@ -248,6 +248,20 @@ PRESETS: dict[str, PlannerConfig] = {
     "adaptive": PAPER.with_overrides(
         horizon=10, iterations=8, population=200, patience=3, stop_when_held=True, budget_bank=True, name="adaptive"
     ),
+    # adaptive, with iCEM's time-correlated noise (exponent 2.5; sparse noise then picks whole
+    # action dimensions) and its 5 best sequences shifted to seed the next step: the screen's best
+    # on the two tasks quick fails (PenHandOver, EggCatchUnderarm) at 0.5M steps per episode
+    "icem": PAPER.with_overrides(
+        horizon=10,
+        iterations=8,
+        population=200,
+        patience=3,
+        stop_when_held=True,
+        budget_bank=True,
+        noise_exponent=2.5,
+        keep_elites=5,
+        name="icem",
+    ),
     # a 20-step horizon over 5 cubic knots, coloured noise and elites carried across steps: screened
     # at 0.5M steps on EggHandOver and PenHandOver and left behind (see the README's frontier)
     "spline": PAPER.with_overrides(

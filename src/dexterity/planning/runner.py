@@ -5,12 +5,15 @@ snapshot, the chosen action is executed with ``env.step``, and everything is rec
 :class:`Demonstration`. After every step the demonstration so far and the planner's state
 (warm start, previous action, random generator) are written atomically to the checkpoint, so
 a killed or interrupted run resumes to exactly the demonstration an uninterrupted one makes.
+While it runs, the run holds a :class:`~dexterity.files.RunLock` on its file: a second run pointed
+at the same file refuses to start, naming the first.
 """
 
 from __future__ import annotations
 
 import json
 import os
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +21,7 @@ from tqdm.auto import tqdm
 
 from dexterity.data.demonstration import Demonstration, DemonstrationError, load_demonstration
 from dexterity.envs.registry import OTHER_PLANNING_ENVS, make_planning_env, task_spec
+from dexterity.files import RunLock
 from dexterity.planning.config import PlannerConfig
 from dexterity.planning.planner import Planner
 from dexterity.provenance import library_versions
@@ -51,10 +55,33 @@ def plan_episode(
 ) -> Demonstration:
     """Plan and execute one episode; with ``checkpoint``, resume from it if it exists.
 
-    The finished demonstration is also left at ``checkpoint`` (a complete demonstration file).
+    The finished demonstration is also left at ``checkpoint`` (a complete demonstration file),
+    which is locked while the run goes on (:class:`~dexterity.files.RunLock`).
     """
     steps = episode_steps or paper_episode_steps(env_id)
     config.check_episode(steps)
+    with RunLock(checkpoint) if checkpoint is not None else nullcontext():
+        return _plan_episode(env_id, config, seed, steps, checkpoint, nthread, progress)
+
+
+def _plan_episode(env_id, config, seed, steps, checkpoint, nthread, progress) -> Demonstration:
+    env, demo, engine, planner = start_run(env_id, config, seed, steps, nthread)
+    try:
+        if checkpoint is not None and Path(checkpoint).exists():
+            demo = resume_run(Path(checkpoint), demo, planner)
+            if demo.steps:
+                env.set_state(Snapshot(demo.states[-1], demo.goal, demo.steps))
+        _plan_steps(env, planner, demo, steps, checkpoint, progress)
+    finally:
+        engine.close()
+    return demo
+
+
+def start_run(env_id: str, config: PlannerConfig, seed: int, steps: int, nthread: int = 0):
+    """A run's environment reset to ``seed``, its empty demonstration, its engine and planner.
+
+    The caller closes the engine.
+    """
     env = make_planning_env(env_id)
     env.reset(seed=seed)
     model = env.model
@@ -68,13 +95,11 @@ def plan_episode(
         versions=library_versions(),
     )
     engine = RolloutEngine(env.task, chunk=min(config.population, 1024), nthread=nthread)
-    planner = Planner(config, engine, steps, _planner_rng(seed))
-    if checkpoint is not None and Path(checkpoint).exists():
-        demo = _resume(Path(checkpoint), demo, planner)
-        if demo.steps:
-            env.set_state(Snapshot(demo.states[-1], demo.goal, demo.steps))
+    return env, demo, engine, Planner(config, engine, steps, _planner_rng(seed))
 
-    bar = tqdm(total=steps, initial=demo.steps, desc=env_id, unit="step", disable=not progress, dynamic_ncols=True)
+
+def _plan_steps(env, planner: Planner, demo: Demonstration, steps: int, checkpoint, progress: bool) -> None:
+    bar = tqdm(total=steps, initial=demo.steps, desc=demo.env_id, unit="step", disable=not progress, dynamic_ncols=True)
     try:
         for t in range(demo.steps, steps):
             if _terminal(env):
@@ -83,7 +108,7 @@ def plan_episode(
             _, reward, _, _, info = env.step(action)
             demo.record(
                 action,
-                read_state(model, env.data),
+                read_state(env.model, env.data),
                 reward,
                 info["is_success"],
                 stats.best_scores,
@@ -101,8 +126,6 @@ def plan_episode(
             )
     finally:
         bar.close()
-        engine.close()
-    return demo
 
 
 def _terminal(env) -> bool:
@@ -130,9 +153,21 @@ def _save_checkpoint(path: Path, demo: Demonstration, planner: Planner) -> None:
     demo.save(path)
 
 
-def _resume(path: Path, fresh: Demonstration, planner: Planner) -> Demonstration:
-    """The stored run, read once and checked to be this one; the planner takes its saved state."""
-    stored = load_demonstration(path)
+# a run's file is its only checkpoint: one that cannot be read leaves nothing earlier to resume from
+MUST_RESTART = (
+    "the run cannot resume from it (a run keeps only its latest checkpoint): delete it to plan the episode again"
+)
+
+
+def resume_run(path: Path, fresh: Demonstration, planner: Planner) -> Demonstration:
+    """The stored run at ``path``, read once and checked to be ``fresh``'s; the planner takes its saved state.
+
+    Anything wrong with the file raises :class:`DemonstrationError` naming it and saying the run must restart.
+    """
+    try:
+        stored = load_demonstration(path)
+    except DemonstrationError as error:
+        raise DemonstrationError(f"{error}; {MUST_RESTART}") from None
     for name in ("env_id", "seed"):
         if getattr(stored, name) != getattr(fresh, name):
             raise DemonstrationError(
@@ -144,11 +179,19 @@ def _resume(path: Path, fresh: Demonstration, planner: Planner) -> Demonstration
         raise DemonstrationError(f"{path}: checkpoint starts from another state than this seed's reset")
     if stored.steps and stored.checkpoint:
         meta = json.loads(str(stored.checkpoint["checkpoint_planner"]))
+        best = stored.checkpoint["checkpoint_previous_best"] if meta["has_best"] else None
+        elites = stored.checkpoint.get("checkpoint_previous_elites")
+        for key, plans in (("checkpoint_previous_best", best), ("checkpoint_previous_elites", elites)):
+            if plans is not None and plans.shape[-2] != planner.knots:
+                raise DemonstrationError(
+                    f"{path}: {key} holds plans of {plans.shape[-2]} knots, this planner's have {planner.knots};"
+                    f" {MUST_RESTART}"
+                )
         planner.load_state_dict(
             {
                 "previous_action": meta["previous_action"],
-                "previous_best": stored.checkpoint["checkpoint_previous_best"] if meta["has_best"] else None,
-                "previous_elites": stored.checkpoint.get("checkpoint_previous_elites"),
+                "previous_best": best,
+                "previous_elites": elites,
                 "bank": meta.get("bank", 0),
                 "rng": meta["rng"],
             }

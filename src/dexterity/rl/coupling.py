@@ -101,6 +101,8 @@ class ActionCoupling(gym.Wrapper):
         return {PREVIOUS_ACTION: self._previous.copy(), HAS_PREVIOUS_ACTION: self._has_previous}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        if np.shape(state[PREVIOUS_ACTION]) != (self._size,):
+            raise ValueError(f"coupling state's previous action has shape {np.shape(state[PREVIOUS_ACTION])}")
         self._previous = np.array(state[PREVIOUS_ACTION], dtype=np.float32)
         self._has_previous = bool(state[HAS_PREVIOUS_ACTION])
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dexterity.files import atomic_write_bytes
+from dexterity.files import DamagedFileError, atomic_write_bytes
 
 
 @dataclass(frozen=True)
@@ -56,19 +57,52 @@ def write_curves(path: str | os.PathLike, groups: Mapping[str, Sequence[Sequence
     return atomic_write_bytes(path, buffer.getvalue().encode())
 
 
+# what a damaged curve file means for the run that wrote it
+CURVE_HINT = "a run's curve.csv is rewritten from its checkpoint.pt when the run resumes"
+
+
 def read_curves(path: str | os.PathLike) -> dict[str, list[list[EvalRecord]]]:
-    """The groups of :func:`write_curves`: per method, one list of rows per seed."""
-    with open(path, newline="") as handle:
-        reader = csv.DictReader(handle)
+    """The groups of :func:`write_curves`: per method, one list of rows per seed.
+
+    A file that is not such a table (missing columns, a short or extra cell, a value that is not a
+    finite number, an integer column holding a fraction) raises :class:`DamagedFileError` naming
+    the file and the row.
+    """
+    path = Path(path)
+
+    def fail(reason: str) -> DamagedFileError:
+        return DamagedFileError(f"{path}: {reason}; {CURVE_HINT}")
+
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise fail("no such learning curve file") from None
+    except UnicodeDecodeError as error:
+        raise fail(f"not a text file (corrupt?): {error}") from None
+    runs: dict[str, dict[int, list[EvalRecord]]] = {}
+    try:
+        reader = csv.DictReader(io.StringIO(text, newline=""))
         missing = {"method", *CURVE_FIELDS} - set(reader.fieldnames or ())
         if missing:
-            raise ValueError(f"{path}: not a learning curve file, missing columns {', '.join(sorted(missing))}")
-        casts = {"int": int, "float": float}
-        runs: dict[str, dict[int, list[EvalRecord]]] = {}
+            raise ValueError(f"not a learning curve file, missing columns {', '.join(sorted(missing))}")
         for raw in reader:
-            row = EvalRecord(**{k: casts[_TYPES[k]](float(raw[k])) for k in CURVE_FIELDS})
+            row = EvalRecord(**{k: _cell(raw, k, reader.line_num) for k in CURVE_FIELDS})
             runs.setdefault(raw["method"], {}).setdefault(row.seed, []).append(row)
+    except (csv.Error, ValueError) as error:
+        raise fail(str(error)) from None
     return {method: list(by_seed.values()) for method, by_seed in runs.items()}
+
+
+def _cell(raw: dict, name: str, line: int) -> int | float:
+    """One value of a curve row: a finite number, whole where the column is an integer."""
+    if None in raw or any(value is None for value in raw.values()):
+        raise ValueError(f"line {line} has {'more' if None in raw else 'fewer'} cells than the header")
+    value = float(raw[name])  # ValueError names the text
+    if not math.isfinite(value) or (_TYPES[name] == "int" and value % 1):
+        raise ValueError(
+            f"line {line}: {name} {raw[name]!r} is not a finite {'integer' if _TYPES[name] == 'int' else 'number'}"
+        )
+    return int(value) if _TYPES[name] == "int" else value
 
 
 def band(runs: Sequence[Sequence[EvalRecord]], metric: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -9,9 +9,9 @@ option, so :class:`RandomActionDDPG` adds it, and nothing else.
 
 from __future__ import annotations
 
-import json
+import math
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import gymnasium as gym
@@ -19,7 +19,7 @@ import numpy as np
 from stable_baselines3 import DDPG, HerReplayBuffer
 from stable_baselines3.common.noise import NormalActionNoise
 
-from dexterity.files import atomic_write_json
+from dexterity.files import DamagedFileError, atomic_write_json, read_json_object
 
 HER_VARIANTS = {"HER": 0.3, "HER new": 0.0}
 """Method label -> probability of a uniformly random exploratory action."""
@@ -62,7 +62,20 @@ class HerResult:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> HerResult:
-        return cls(**json.loads(Path(path).read_text()))
+        """A ``result.json`` written by :func:`train_her`; a damaged one raises :class:`DamagedFileError`."""
+        hint = "delete it to train this agent again"
+        names = [f.name for f in fields(cls)]
+        values = read_json_object(path, names, hint)
+
+        def number(x) -> bool:
+            return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+        texts = all(isinstance(values[k], str) for k in ("env_id", "method"))
+        counts = all(isinstance(values[k], int) and number(values[k]) for k in ("seed", "train_steps", "episode_steps"))
+        lists = all(isinstance(values[k], list) and all(map(number, values[k])) for k in ("success", "returns"))
+        if set(values) != set(names) or not (texts and counts and lists and number(values["seconds"])):
+            raise DamagedFileError(f"{path}: not a HER result ({', '.join(names)}, each of its type); {hint}")
+        return cls(**values)
 
 
 def sparse_id(env_id: str) -> str:

@@ -13,24 +13,38 @@ from typing import Any
 import gymnasium as gym
 
 from dexterity.rl.agent import CoupledTD3Policy, make_policy
-from dexterity.rl.checkpoint import read_file
+from dexterity.rl.checkpoint import CheckpointError, check_meta, load_policy_state, read_file
 from dexterity.rl.config import TD3DemoConfig
 from dexterity.rl.coupling import ActionCoupling
 from dexterity.rl.policy_evaluation import Episode, run_episode
 
 POLICY_FILE = "policy.pt"
+CHECKPOINT_FILE = "checkpoint.pt"
 
 
 def load_policy(path: str | os.PathLike) -> tuple[CoupledTD3Policy, dict[str, Any]]:
-    """The policy of a run folder, a ``policy.pt`` or a ``checkpoint.pt``, and the run's metadata."""
+    """The policy of a run folder, a ``policy.pt`` or a ``checkpoint.pt``, and the run's metadata.
+
+    A damaged ``policy.pt`` raises :class:`CheckpointError`; its message points to the run's
+    ``checkpoint.pt``, which holds the same policy, where there is one.
+    """
     path = Path(path)
-    payload = read_file(path / POLICY_FILE if path.is_dir() else path)
-    meta = payload["meta"]
-    config = TD3DemoConfig.from_dict(meta["config"])
-    env = ActionCoupling(gym.make(meta["env_id"]), config.beta)
-    policy = make_policy(env.observation_space, env.action_space, config)
-    env.close()
-    policy.load_state_dict(payload["policy"])
+    file = path / POLICY_FILE if path.is_dir() else path
+    try:
+        payload = read_file(file)
+        meta = check_meta(file, payload)
+        config = TD3DemoConfig.from_dict(meta["config"])
+        env = ActionCoupling(gym.make(meta["env_id"]), config.beta)
+        policy = make_policy(env.observation_space, env.action_space, config)
+        env.close()
+        load_policy_state(policy, payload["policy"], file)
+    except CheckpointError as error:
+        spare = file.with_name(CHECKPOINT_FILE)
+        if file.name == POLICY_FILE and spare.is_file():
+            raise CheckpointError(f"{error}; the run's {spare} holds the same policy: roll that out instead") from None
+        raise
+    except gym.error.Error as error:  # an env_id gymnasium does not know
+        raise CheckpointError(f"{file}: made for {meta['env_id']!r}, which cannot be made: {error}") from None
     policy.set_training_mode(False)
     return policy, meta
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from dexterity.data.convert import convert_scdm
-from dexterity.data.demonstration import Demonstration, expand_paths, load_demonstration
+from dexterity.data.demonstration import Demonstration, DemonstrationError, expand_paths, load_demonstration
 from dexterity.envs.registry import task_spec
 from dexterity.envs.resets import reset_could_produce
 from dexterity.envs.task import Task
@@ -93,8 +92,8 @@ def _keys(path: Path) -> set[str]:
     try:
         with np.load(path, allow_pickle=False) as archive:
             return set(archive.files)
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as error:
-        raise ValueError(f"{path}: not a readable .npz file (truncated or corrupt?): {error}") from None
+    except Exception as error:  # zipfile, zlib and NumPy raise many types for a damaged file
+        raise DemonstrationError(f"{path}: not a readable .npz file (truncated or corrupt?): {error}") from None
 
 
 def _project_points(path: Path, env_id: str, task: Task) -> list[RestartPoint]:

@@ -257,6 +257,17 @@ class SegmentRestarts(gym.Wrapper):
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Take a :meth:`state_dict`; a value of the wrong kind or size raises ValueError before it is used."""
+        if state["kind"] not in ("demo", "reset", "episode") or len(state["counters"]) != 4:
+            raise ValueError(f"segment state of kind {state['kind']!r} with counters {state['counters']!r}")
+        for previous in (
+            state["previous_action"],
+            *([state["episode"]["previous_action"]] if state["episode"] else []),
+        ):
+            if np.shape(previous) != (self._size,):
+                raise ValueError(f"segment state's previous action has shape {np.shape(previous)}, not ({self._size},)")
+        if min(int(c) for c in state["counters"]) < 0:
+            raise ValueError(f"segment state's counters {state['counters']!r} are negative")
         base = self.env.unwrapped
         self._rng = np.random.default_rng()
         self._rng.bit_generator.state = state["rng"]

@@ -69,6 +69,15 @@ def loop_state(model: TD3) -> dict[str, Any]:
 
 def load_loop_state(model: TD3, state: dict[str, Any]) -> None:
     _require(model)
+    n_envs, spaces = model.get_env().num_envs, model.observation_space.spaces
+    last_obs, starts = state["last_obs"], state["last_episode_starts"]
+    if set(last_obs) != set(spaces) or np.shape(starts) != (n_envs,):
+        raise ValueError(
+            f"checkpoint's last observation holds {sorted(last_obs)}, this model observes {sorted(spaces)}"
+        )
+    for key, space in spaces.items():
+        if np.shape(last_obs[key]) != (n_envs, *space.shape):
+            raise ValueError(f"checkpoint's last observation {key!r} has shape {np.shape(last_obs[key])}")
     model.num_timesteps = int(state["num_timesteps"])
     model._n_updates = int(state["n_updates"])
     model._episode_num = int(state["episode_num"])
@@ -94,12 +103,23 @@ def load_replay_state(buffer: DictReplayBuffer, state: dict[str, Any]) -> None:
         raise ValueError(
             f"checkpoint replay buffer holds {state['capacity']} transitions, this one {buffer.buffer_size}"
         )
+    pos, full = int(state["pos"]), bool(state["full"])
+    filled = buffer.buffer_size if full else pos
+    if not 0 <= pos <= buffer.buffer_size:
+        raise ValueError(f"checkpoint replay buffer's position {pos} lies outside its {buffer.buffer_size} transitions")
     for field in ("observations", "next_observations"):
         stored, mine = set(state[field]), set(getattr(buffer, field))
         if stored != mine:
             raise ValueError(f"checkpoint replay buffer observes {sorted(stored)}, this one {sorted(mine)}")
-        for key, value in state[field].items():
-            getattr(buffer, field)[key][: len(value)] = value
-    for name in BUFFER_ARRAYS:
-        getattr(buffer, name)[: len(state[name])] = state[name]
-    buffer.pos, buffer.full = int(state["pos"]), bool(state["full"])
+    # every array holds exactly the filled transitions, each of the buffer's shape: no broadcasting
+    arrays = [(getattr(buffer, name), state[name], name) for name in BUFFER_ARRAYS]
+    for field in ("observations", "next_observations"):
+        arrays += [(getattr(buffer, field)[key], value, f"{field}[{key!r}]") for key, value in state[field].items()]
+    for mine, value, name in arrays:
+        if np.shape(value) != (filled, *mine.shape[1:]):
+            raise ValueError(
+                f"checkpoint replay buffer's {name} has shape {np.shape(value)}, not {(filled, *mine.shape[1:])}"
+            )
+    for mine, value, _ in arrays:
+        mine[:filled] = value
+    buffer.pos, buffer.full = pos, full

@@ -8,6 +8,7 @@ environment steps, no updates). A projection uses each phase's measured rate.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,5 +79,21 @@ class Throughput:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> Throughput:
-        """From :meth:`to_dict`'s keys; other keys (such as the rates of a summary) are ignored."""
+        """From :meth:`to_dict`'s keys; other keys (such as the rates of a summary) are ignored.
+
+        Each must be a finite number >= 0 (a whole one for the counts), else ValueError names it.
+        """
+        for f in dataclasses.fields(cls):
+            value = values[f.name]
+            whole = f.type == "int"
+            if (
+                not isinstance(value, int | float)
+                or isinstance(value, bool)
+                or not math.isfinite(value)
+                or value < 0
+                or (whole and value % 1)
+            ):
+                raise ValueError(
+                    f"throughput's {f.name} must be a {'whole' if whole else 'finite'} number >= 0, not {value!r}"
+                )
         return cls(**{f.name: values[f.name] for f in dataclasses.fields(cls)})

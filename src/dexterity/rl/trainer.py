@@ -16,7 +16,13 @@ environment, seed and restart points must match) and continues exactly as an uni
 would: steps are collected by SB3's ``learn`` in stretches that end at evaluation and checkpoint
 steps, and neither evaluations nor checkpoints touch any state the training depends on. Rows
 written after the checkpoint of an interrupted run are dropped on resume, so the curve always
-matches the checkpoint.
+matches the checkpoint; policy.pt and summary.json are rewritten from it too, in case the run was
+killed between writing the checkpoint and them.
+
+While it runs, a run holds a :class:`~dexterity.files.RunLock` on its checkpoint
+(``checkpoint.pt.lock``): a second ``train`` into the same folder refuses to start, naming the
+first. A checkpoint that cannot be used is refused with one line that says the run must start
+again (a run keeps one checkpoint, written atomically, so only damage from outside breaks it).
 """
 
 from __future__ import annotations
@@ -32,10 +38,18 @@ from typing import Any
 import gymnasium as gym
 import torch
 
-from dexterity.files import atomic_write_json
+from dexterity.files import DamagedFileError, RunLock, atomic_write_json, read_json_object
 from dexterity.provenance import library_versions, machine
 from dexterity.rl.agent import find_wrapper, make_agent, make_training_env, training_env
-from dexterity.rl.checkpoint import CHECKPOINT_FORMAT, read_file, restore_checkpoint, save_checkpoint, save_policy
+from dexterity.rl.checkpoint import (
+    CHECKPOINT_FORMAT,
+    CheckpointError,
+    check_meta,
+    read_file,
+    restore_checkpoint,
+    save_checkpoint,
+    save_policy,
+)
 from dexterity.rl.config import PRESETS, TD3DemoConfig
 from dexterity.rl.curves import EvalRecord, plot_curves, write_curves
 from dexterity.rl.policy_evaluation import evaluate
@@ -52,6 +66,15 @@ POLICY = "policy.pt"
 CURVE_CSV = "curve.csv"
 CURVE_PNG = "curve.png"
 SUMMARY = "summary.json"
+RUN_FILES = (CHECKPOINT, POLICY, CURVE_CSV, CURVE_PNG, SUMMARY)
+# what a damaged checkpoint means: a run keeps only its latest, so nothing earlier to resume from
+CANNOT_RESUME = (
+    "the run cannot resume ({checkpoint} is the only checkpoint a run keeps): train into another out_dir,"
+    " or delete {out} to start the run again"
+)
+SUMMARY_HINT = (
+    "the run does not need it to resume (it continues from checkpoint.pt), and rewrites it at each checkpoint"
+)
 PAPER_TOTAL_STEPS = 10_000_000
 # settings a resumed run may change: none of them alters what the next training step does
 RESUMABLE_CHANGES = ("name", "total_steps", "checkpoint_every")
@@ -108,11 +131,12 @@ def train(
     if torch_threads is not None:
         torch.set_num_threads(torch_threads)
     try:
-        run = _Run(env_id, config, points, seed, out)
-        try:
-            run.advance(total)
-        finally:
-            run.model.get_env().close()
+        with RunLock(out / CHECKPOINT, owned=[out / name for name in RUN_FILES]):
+            run = _Run(env_id, config, points, seed, out)
+            try:
+                run.advance(total)
+            finally:
+                run.model.get_env().close()
         return TrainResult(out, run.model.num_timesteps, list(run.curve), run.throughput)
     finally:
         torch.set_num_threads(previous_threads)
@@ -128,14 +152,19 @@ class _Run:
         self.restart_points = {"count": len(points), "digest": points_digest(points)}
         env = make_training_env(env_id, config, points)
         if (out / CHECKPOINT).exists():
-            payload = read_file(out / CHECKPOINT, (CHECKPOINT_FORMAT,))
-            self._check_same_run(payload["meta"])
-            self.model = make_agent(env, config)
-            restore_checkpoint(self.model, payload)
+            try:
+                payload = read_file(out / CHECKPOINT, (CHECKPOINT_FORMAT,))
+                self._check_same_run(check_meta(out / CHECKPOINT, payload))
+                self.model = make_agent(env, config)
+                restore_checkpoint(self.model, payload, out / CHECKPOINT)
+            except CheckpointError as error:
+                raise CheckpointError(f"{error}; {CANNOT_RESUME.format(checkpoint=CHECKPOINT, out=out)}") from None
             self.curve = [EvalRecord(**row) for row in payload["meta"]["curve"]]
             self.throughput = Throughput.from_dict(payload["meta"]["throughput"])
-            # rows that an interrupted run wrote after its checkpoint are dropped
+            # rows that an interrupted run wrote after its checkpoint are dropped, and the files
+            # written after the checkpoint are written again (the run may have died before them)
             write_curves(out / CURVE_CSV, {config.name: [self.curve]})
+            self._write_policy_and_summary(payload["meta"])
             log.info("%s: resuming at step %d", out, self.model.num_timesteps)
         else:
             seed_process(self.seeds)
@@ -207,6 +236,9 @@ class _Run:
     def _checkpoint(self, total: int) -> None:
         meta = self._meta(total)
         save_checkpoint(self.out / CHECKPOINT, self.model, meta)
+        self._write_policy_and_summary(meta)
+
+    def _write_policy_and_summary(self, meta: dict[str, Any]) -> None:
         save_policy(self.out / POLICY, self.model, {k: meta[k] for k in ("env_id", "seed", "config", "step")})
         projected = self.throughput.projected_seconds(PRESETS["paper"], PAPER_TOTAL_STEPS, self.episode_steps)
         atomic_write_json(
@@ -240,6 +272,23 @@ class _Run:
                 f"{self.out} holds a run with a different {', '.join(differences)}; resume it with the same"
                 " settings, or train into another out_dir"
             )
+
+
+def read_summary(path: str | os.PathLike) -> dict[str, Any]:
+    """A run's ``summary.json``, checked to hold what its readers use; else :class:`DamagedFileError`."""
+    keys = ("env_id", "seed", "config", "step", "total_steps", "throughput", "projected_hours_for_10M_steps")
+    summary = read_json_object(path, keys, SUMMARY_HINT)
+    try:
+        if not isinstance(summary["step"], int) or isinstance(summary["step"], bool) or summary["step"] < 0:
+            raise ValueError(f"step {summary['step']!r} is not a whole number >= 0")
+        Throughput.from_dict(summary["throughput"])
+        TD3DemoConfig.from_dict(summary["config"])
+        projected = summary["projected_hours_for_10M_steps"]
+        if projected is not None and (not isinstance(projected, int | float) or isinstance(projected, bool)):
+            raise ValueError(f"projected_hours_for_10M_steps {projected!r} is not a number")
+    except (KeyError, TypeError, ValueError, AttributeError) as error:
+        raise DamagedFileError(f"{path}: {error}; {SUMMARY_HINT}") from None
+    return summary
 
 
 def _next_multiple(step: int, every: int) -> int:
