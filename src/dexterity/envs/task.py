@@ -135,7 +135,10 @@ class Task:
             parts += [(f"{hand} joint positions", "qpos", qpos), (f"{hand} joint velocities", "qvel", qvel)]
         for k, (qpos, qvel) in enumerate(zip(self.object_qpos, self.object_qvel)):
             name = f"object {k + 1}" if self.n_objects > 1 else "object"
-            pose = [(f"{name} position", "qpos", qpos[:3]), (f"{name} orientation (quaternion w x y z)", "qpos", qpos[3:])]
+            pose = [
+                (f"{name} position", "qpos", qpos[:3]),
+                (f"{name} orientation (quaternion w x y z)", "qpos", qpos[3:]),
+            ]
             velocity = [
                 (f"{name} linear velocity (world frame)", "qvel", qvel[:3]),
                 (f"{name} angular velocity (body frame)", "qvel", qvel[3:]),
