@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Install the Debian packages needed for headless MuJoCo rendering.
+# Install the Debian packages needed for headless MuJoCo rendering, and the
+# headless browser that checks the results pages (`dexterity report`).
 #
 # Idempotent: a package is installed only if `dpkg -s` says it is missing,
 # and `apt-get update` runs only when something has to be installed.
@@ -15,6 +16,9 @@
 #                      below has imageio-ffmpeg but its bundled binary is
 #                      unusable and there is no ffmpeg on PATH.
 #   WITH_FFMPEG=yes|no force / skip Debian's ffmpeg.
+#   WITH_BROWSER=yes   (default) install Debian's chromium and chromium-driver,
+#                      which the slow test of the results page runs headless;
+#   WITH_BROWSER=no    skip them (that test is then skipped).
 #   PYTHON=path        interpreter used for the checks (default: .venv/bin/python
 #                      of the repo if present, else python3).
 #
@@ -26,11 +30,12 @@ set -euo pipefail
 repo_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 backend="${MUJOCO_GL:-egl}"
 with_ffmpeg="${WITH_FFMPEG:-auto}"
+with_browser="${WITH_BROWSER:-yes}"
 check=0
 for arg in "$@"; do
   case "$arg" in
     --check) check=1 ;;
-    -h|--help) sed -n '2,23p' "${BASH_SOURCE[0]}"; exit 0 ;;
+    -h|--help) sed -n '2,27p' "${BASH_SOURCE[0]}"; exit 0 ;;
     *) echo "unknown argument: $arg" >&2; exit 2 ;;
   esac
 done
@@ -78,6 +83,11 @@ esac
 if (( need_ffmpeg )); then
   packages+=(ffmpeg)
 fi
+case "$with_browser" in
+  yes) packages+=(chromium chromium-driver) ;;
+  no) ;;
+  *) echo "WITH_BROWSER must be yes or no" >&2; exit 2 ;;
+esac
 
 missing=()
 for pkg in "${packages[@]}"; do

@@ -103,6 +103,40 @@ def test_render_writes_a_moving_video(planned, tmp_path, suffix):
     assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).max() > 0
 
 
+@pytest.mark.render
+def test_render_lays_labelled_tiles_out_in_a_grid(planned, tmp_path):
+    out, _ = planned
+    demos = [str(out / f"{TINY_RUN}_seed{seed}.npz") for seed in (0, 1)]
+    size = ["--width", "64", "--height", "48"]
+    column = tmp_path / "column.gif"
+    result = dexterity("render", *demos, "-o", str(column), *size, "--grid", "1")
+    frames = np.stack(list(iio.imiter(column)))
+    assert frames.shape[1:3] == (96, 64) and "2 demonstration(s), 4 frames" in result.stdout
+    row = tmp_path / "row.gif"
+    dexterity("render", *demos, "-o", str(row), *size, "--grid", "auto", "--label", "A", "--label", "B")
+    labelled = np.stack(list(iio.imiter(row)))
+    assert labelled.shape[1:3] == (48, 128)
+    plain = tmp_path / "plain.gif"
+    dexterity("render", *demos, "-o", str(plain), *size)  # no grid: the clips as they always were
+    difference = np.abs(np.stack(list(iio.imiter(plain))).astype(int) - labelled).mean(axis=(0, 2, 3))
+    assert difference[26:33].max() < 3 < difference[:8].min()  # the same pictures, labelled at the top
+    result = dexterity("render", *demos, "-o", str(row), *size, "--label", "A", check=False)
+    assert result.returncode == 2 and result.stderr.strip().endswith("1 labels for 2 demonstrations")
+    result = dexterity("render", *demos, "-o", str(row), "--grid", "0", check=False)
+    assert result.returncode == 2 and "COLS is a positive number or 'auto', got '0'" in result.stderr
+
+
+def test_report_writes_a_page_of_the_folder(planned, tmp_path):
+    out, _ = planned
+    page = tmp_path / "page.html"  # not into the folder the other tests read
+    result = dexterity("report", str(out), "-o", str(page))
+    assert result.stdout.strip() == f"report -> {page}"
+    assert f"{TINY_RUN}_seed0.npz" in page.read_text() and "<table" in page.read_text()
+    missing = tmp_path / "nothing"
+    result = dexterity("report", str(missing), check=False)
+    assert result.returncode == 2 and result.stderr.strip().endswith(f"no results folder at {missing}")
+
+
 def test_evaluate_prints_a_table_and_writes_a_plot(planned, tmp_path):
     out, _ = planned
     plot = tmp_path / "summary.png"
@@ -241,6 +275,7 @@ def test_every_subcommand_has_help():
         "plan",
         "replay",
         "render",
+        "report",
         "evaluate",
         "bench",
         "import-scdm",
@@ -434,3 +469,74 @@ def test_a_signalled_plan_resumes_to_the_uninterrupted_demonstration(uninterrupt
     assert load_demonstration(checkpoint).steps == 4 < uninterrupted_block.steps == 8
     dexterity("plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(tmp_path))
     same_steps(load_demonstration(checkpoint), uninterrupted_block)
+
+
+def test_damaged_files_and_a_run_in_use_are_one_line_and_exit_2(planned, tmp_path, capsys):
+    """Whatever is wrong with a file (or whoever holds a run), the user gets one line naming it, and status 2."""
+    import os
+
+    from dexterity.cli import main
+    from dexterity.files import RunLock
+
+    out, _ = planned
+    good = out / f"{TINY_RUN}_seed0.npz"
+    with np.load(good, allow_pickle=False) as archive:
+        arrays = {key: archive[key] for key in archive.files}
+    nan_goal, objects = tmp_path / "nan_goal.npz", tmp_path / "objects.npz"
+    np.savez(nan_goal, **{**arrays, "goal": np.full(arrays["goal"].shape, np.nan)})
+    np.savez(objects, **{**arrays, "rewards": np.array([None, 1], dtype=object)})
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    (runs / f"{TINY_RUN}_seed0.npz").write_bytes(good.read_bytes()[:3000])
+    busy = tmp_path / "busy"
+    pickle_file = tmp_path / "EggHandOver-v0" / "success_1.pkl"
+    pickle_file.parent.mkdir()
+    pickle_file.write_bytes(b"\x80\x04\x95\x10\x00\x00")
+    policy = tmp_path / "policy.pt"
+    policy.write_bytes(b"PK\x03\x04 half a policy")
+    plan = ["plan", "EggHandOver-v0", *TINY, "--episode-steps", "3", "--no-progress"]
+    cases = [
+        (["replay", str(nan_goal)], [f"{nan_goal}: goal holds NaN or inf"]),
+        (["evaluate", str(objects)], [str(objects), "Object arrays cannot be loaded when allow_pickle=False"]),
+        ([*plan, "--out", str(runs)], [TINY_RUN, "truncated or corrupt", "the run cannot resume from it"]),
+        ([*plan, "--out", str(busy)], [f"is in use by process {os.getpid()}", f"{TINY_RUN}_seed0.npz.lock"]),
+        (["import-scdm", str(pickle_file), "--out", str(tmp_path / "c")], [str(pickle_file), "truncated or corrupt"]),
+        (["rollout-policy", str(policy)], [f"{policy}: not a readable checkpoint (truncated or corrupt?)"]),
+    ]
+    with RunLock(busy / f"{TINY_RUN}_seed0.npz"):
+        for args, needles in cases:
+            with pytest.raises(SystemExit) as exit_:
+                main(args)
+            assert exit_.value.code == 2, args
+            one_line_error(capsys.readouterr().err, f"dexterity {args[0]}: error: ", *needles)
+
+
+def test_train_on_a_damaged_checkpoint_is_one_line_saying_the_run_must_start_again(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    from dexterity.cli import main
+
+    run = tmp_path / "td3"
+    run.mkdir()
+    (run / "checkpoint.pt").write_bytes(b"\x00" * 100)
+    with pytest.raises(SystemExit) as exit_:
+        main(["train", "PenSpin-v0", "--preset", "td3-only", "--steps", "10", "--out", str(run)])
+    assert exit_.value.code == 2
+    one_line_error(
+        capsys.readouterr().err,
+        f"dexterity train: error: {run}/checkpoint.pt: not a readable checkpoint",
+        "the run cannot resume (checkpoint.pt is the only checkpoint a run keeps)",
+    )
+
+
+def test_a_second_plan_process_on_a_run_in_use_refuses_naming_the_first(tmp_path):
+    """A real second process: this one holds the run's lock, `dexterity plan` pointed at the same file refuses."""
+    import os
+
+    from dexterity.files import RunLock
+
+    run = tmp_path / f"{TINY_RUN}_seed0.npz"
+    with RunLock(run):
+        result = dexterity("plan", "EggHandOver-v0", *TINY, "--episode-steps", "3", "--out", str(tmp_path), check=False)
+    assert result.returncode == 2
+    one_line_error(result, f"{run} is in use by process {os.getpid()}", "wait for it to finish")
+    assert not run.exists() and not list(tmp_path.iterdir())

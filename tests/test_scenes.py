@@ -146,3 +146,50 @@ def test_pen_has_end_sites():
     model = model_of("PenCatchUnderarm-v0")
     np.testing.assert_array_equal(model.site("object:top").pos, [0, 0, 0.1])
     np.testing.assert_array_equal(model.site("object:bottom").pos, [0, 0, -0.1])
+
+
+def _variants():
+    from dexterity.envs.families import FAMILIES
+
+    return [(family, obj) for family, definition in FAMILIES.items() for obj in definition.objects]
+
+
+@pytest.mark.parametrize("family, obj", _variants())
+def test_the_view_adds_a_camera_and_a_floor_but_changes_no_physics(family, obj):
+    """The same scene composed without its view has the same sizes and steps to the same bits."""
+    import dataclasses
+
+    from dexterity.envs.families import FAMILIES
+    from dexterity.envs.names import BACKDROP, VIEW_CAMERA
+    from dexterity.envs.registry import TASKS
+    from dexterity.envs.scenes import build_model
+
+    env_id = next(i for i, s in TASKS.items() if (s.family, s.object) == (family, obj))
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=0)  # objects settled in the hands: contacts from the first step
+    bare = build_model(dataclasses.replace(FAMILIES[family].layout, view=None), obj)
+    integration = mujoco.mjtState.mjSTATE_INTEGRATION
+    sizes = ("nq", "nv", "nu", "na", "nbody", "njnt", "nmocap", "npair", "nexclude")
+    assert [getattr(env.model, s) for s in sizes] == [getattr(bare, s) for s in sizes]
+    assert mujoco.mj_stateSize(env.model, integration) == mujoco.mj_stateSize(bare, integration)
+    assert env.model.camera(VIEW_CAMERA).id >= 0 and bare.ncam == env.model.ncam - 1
+    floor = env.model.geom(BACKDROP)
+    assert (floor.contype[0], floor.conaffinity[0], floor.bodyid[0]) == (0, 0, 0)
+    assert floor.type[0] == mujoco.mjtGeom.mjGEOM_PLANE
+
+    state = np.empty(mujoco.mj_stateSize(env.model, integration))
+    mujoco.mj_getState(env.model, env.data, state, integration)
+    viewed, plain = env.data, mujoco.MjData(bare)
+    mujoco.mj_setState(bare, plain, state, integration)
+    rng = np.random.default_rng(0)
+    contacts = 0
+    for _ in range(40):
+        plain.ctrl[:] = viewed.ctrl[:] = rng.uniform(-1, 1, bare.nu) * 0.5
+        mujoco.mj_step(env.model, viewed, nstep=20)
+        mujoco.mj_step(bare, plain, nstep=20)
+        contacts += viewed.ncon
+        assert floor.id not in viewed.contact.geom[: viewed.ncon]
+        np.testing.assert_array_equal(viewed.qpos, plain.qpos)
+        np.testing.assert_array_equal(viewed.qvel, plain.qvel)
+        assert viewed.ncon == plain.ncon
+    assert contacts > 0  # the hands and objects touched, the floor never

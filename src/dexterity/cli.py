@@ -1,4 +1,4 @@
-"""The ``dexterity`` command: plan, replay, render, evaluate, convert and benchmark.
+"""The ``dexterity`` command: plan, replay, render, report, evaluate, convert and benchmark.
 
 Each subcommand is a thin layer over the library; ``dexterity SUBCOMMAND --help`` tells its
 options. Errors the user can fix (unknown id, bad file, impossible setting) print one line and
@@ -91,11 +91,22 @@ def cmd_replay(args: argparse.Namespace) -> None:
 
 def cmd_render(args: argparse.Namespace) -> None:
     from dexterity.data.demonstration import load_demonstration
-    from dexterity.video import demonstration_frames, side_by_side, write_video
+    from dexterity.video import comparison_frames, demonstration_frames, side_by_side, write_video
 
-    clips = [demonstration_frames(load_demonstration(p), args.width, args.height) for p in expand_paths(args.demos)]
-    path = write_video(side_by_side(clips), args.output, fps=args.fps)
-    print(f"{len(clips)} demonstration(s), {max(len(c) for c in clips)} frames at {args.fps} fps -> {path}")
+    demos = [load_demonstration(p) for p in expand_paths(args.demos)]
+    if args.grid is None and args.label is None:  # plain clips in a row, as always
+        frames = side_by_side([demonstration_frames(d, args.width, args.height, args.camera) for d in demos])
+    else:
+        columns = None if args.grid in (None, "auto") else args.grid
+        frames = comparison_frames(demos, args.width, args.height, columns, args.label, args.camera)
+    path = write_video(frames, args.output, fps=args.fps)
+    print(f"{len(demos)} demonstration(s), {len(frames)} frames at {args.fps} fps -> {path}")
+
+
+def cmd_report(args: argparse.Namespace) -> None:
+    from dexterity.report import write_report
+
+    print(f"report -> {write_report(args.results_dir, args.output)}")
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
@@ -139,6 +150,27 @@ def cmd_export_minari(args: argparse.Namespace) -> None:
 
     dataset = export_minari(expand_paths(args.demos), args.dataset_id, Path(args.data_path) if args.data_path else None)
     print(f"dataset {args.dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps")
+
+
+def cmd_datasets_build(args: argparse.Namespace) -> None:
+    from dexterity.data.datasets import build_datasets, format_report
+
+    report = build_datasets(
+        args.sources, args.out, not args.no_progress, args.author, args.author_email, args.code_permalink
+    )
+    print(format_report(report))
+    print(f"\nload with MINARI_DATASETS_PATH={args.out}: minari.load_dataset('{report.datasets[0].dataset_id}')")
+
+
+def cmd_datasets_layout(args: argparse.Namespace) -> None:
+    from dexterity.envs.families import FAMILIES
+    from dexterity.envs.layout import format_layout, layout_markdown, observation_layout
+
+    families = args.families or list(FAMILIES)
+    if args.markdown:
+        print(layout_markdown(families), end="")
+        return
+    print("\n\n".join(format_layout(observation_layout(f), indices=args.indices) for f in families))
 
 
 def cmd_train(args: argparse.Namespace) -> None:
@@ -211,6 +243,14 @@ def cmd_experiment(args: argparse.Namespace) -> None:
 
 
 # ---------------------------------------------------------------------------- parser
+def _grid_columns(text: str) -> int | str:
+    if text == "auto":
+        return text
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"COLS is a positive number or 'auto', got {text!r}")
+    return int(text)
+
+
 def _add_ray_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--ray",
@@ -269,12 +309,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tolerance", type=float, default=1e-6, help="divergence worth reporting (default 1e-6)")
     p.add_argument("-v", "--verbose", action="store_true", help="print every step")
 
-    p = add("render", cmd_render, "render demonstrations to a video (.mp4 or .gif), side by side")
+    p = add("render", cmd_render, "render demonstrations to a video (.mp4 or .gif), side by side or in a grid")
     p.add_argument("demos", nargs="+")
     p.add_argument("-o", "--output", required=True)
     p.add_argument("--fps", type=int, default=25, help="frame rate (default 25, the environment's)")
-    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--width", type=int, default=640, help="width of one demonstration's picture")
     p.add_argument("--height", type=int, default=480)
+    p.add_argument(
+        "--grid",
+        type=_grid_columns,
+        metavar="COLS",
+        help="tiles COLS to a row ('auto': one row up to 3, else square), each labelled with its method,"
+        " step, reward and success",
+    )
+    p.add_argument("--label", action="append", help="a tile's label instead of its method, once per demonstration")
+    p.add_argument("--camera", help="a camera of the scene, or 'free' (default: the family's view)")
+
+    p = add("report", cmd_report, "a static HTML page of a results folder (opens without a server)")
+    p.add_argument("results_dir", metavar="RESULTS_DIR")
+    p.add_argument("-o", "--output", help="default: RESULTS_DIR/index.html")
 
     p = add("evaluate", cmd_evaluate, "success rate and return per environment and method, with a plot")
     p.add_argument("demos", nargs="+")
@@ -294,6 +347,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("demos", nargs="+")
     p.add_argument("--dataset-id", required=True)
     p.add_argument("--data-path", help="where Minari keeps datasets (default: its own)")
+
+    p = sub.add_parser("datasets", help="Minari datasets: build them, or show the observation layout")
+    datasets = p.add_subparsers(dest="datasets_command", required=True, metavar="SUBCOMMAND")
+    help_text = "one Minari dataset per task and origin from the authors' SCDM checkout or our demonstrations"
+    p = datasets.add_parser("build", help=help_text, description=help_text + "; skips what is up to date")
+    p.set_defaults(handler=cmd_datasets_build)
+    p.add_argument("sources", nargs="+", metavar="SOURCE", help="an SCDM checkout, or folders/files of trajectories")
+    p.add_argument("--out", required=True, help="the datasets root (MINARI_DATASETS_PATH to load them)")
+    p.add_argument("--author", help="Minari's author field (default for the authors' data: them)")
+    p.add_argument("--author-email")
+    p.add_argument("--code-permalink")
+    p.add_argument("--no-progress", action="store_true")
+    help_text = "observation, goal and action layout of each family, index by index"
+    p = datasets.add_parser("layout", help=help_text, description=help_text)
+    p.set_defaults(handler=cmd_datasets_layout)
+    p.add_argument("families", nargs="*", metavar="FAMILY", help="family names or environment ids (default: all)")
+    p.add_argument("--indices", action="store_true", help="one line per index")
+    p.add_argument("--markdown", action="store_true", help="docs/observations.md")
 
     p = add("train", cmd_train, "TD3 with demonstration restarts and action coupling (needs the rl extra)")
     p.add_argument("env_id")
@@ -347,16 +418,19 @@ def _missing_extra(error: ImportError) -> str | None:
 def user_error(error: BaseException) -> str | None:
     """The one line for an error the user can fix, or None for a bug, which keeps its traceback.
 
-    Fixable: a bad value, id, setting or file (ValueError, which DemonstrationError is), a path
-    that cannot be read or written (OSError), a missing optional extra, no OpenGL for rendering.
+    Fixable: a bad value, id, setting or file (ValueError, which DemonstrationError, ScdmFormatError,
+    the TD3 CheckpointError and every DamagedFileError are), a path that cannot be read or written
+    (OSError, a full disk included), a run's file that another process holds (RunInUseError), a
+    missing optional extra, no OpenGL for rendering.
     """
     from dexterity.envs.hand_env import OpenGLUnavailableError
+    from dexterity.files import RunInUseError
 
     if isinstance(error, ImportError):
         message = _missing_extra(error)
     elif isinstance(error, OSError) and error.errno is not None and error.filename:
         message = f"{error.strerror}: {error.filename}"  # without the [Errno N] and the quotes
-    elif isinstance(error, ValueError | OSError | OpenGLUnavailableError):
+    elif isinstance(error, ValueError | OSError | OpenGLUnavailableError | RunInUseError):
         message = str(error)
     else:
         return None

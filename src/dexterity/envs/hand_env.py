@@ -20,7 +20,9 @@ from gymnasium import spaces
 
 from dexterity.envs.actions import checked_action
 from dexterity.envs.goals import single_hand_goal, two_box_goal
+from dexterity.envs.names import VIEW_CAMERA
 from dexterity.envs.resets import RESET_RULES
+from dexterity.envs.scenes import Camera
 from dexterity.envs.task import N_SUBSTEPS, Task, TaskSpec
 from dexterity.sim.state import Snapshot, read_state, write_state
 
@@ -31,6 +33,8 @@ WARNINGS_UNSTABLE = (
 )
 _UNSTABLE_INDEX = np.array([int(w) for w in WARNINGS_UNSTABLE])
 HIDDEN_TARGET_Z = -10.0  # where PenSpin's unused goal marker is drawn: out of view
+FREE_CAMERA = "free"
+"""``camera="free"``: a free camera that starts at the family's view and can be moved (``env.free_camera``)."""
 
 
 class OpenGLUnavailableError(RuntimeError):
@@ -62,7 +66,8 @@ class HandEnv(gym.Env):
     **Observations** (goal tasks: Dict with ``observation``, ``achieved_goal``,
     ``desired_goal``): two hands ``[hand1 qpos, hand1 qvel, hand2 qpos, hand2 qvel, per object
     (pos, quat, qvel)]``; one hand ``[hand qpos, hand qvel, object qvel, object pos, quat]``.
-    Goals are flat: 7 numbers (pos, quat wxyz) per object.
+    Goals are flat: 7 numbers (pos, quat wxyz) per object. Index by index:
+    ``dexterity.envs.layout.observation_layout(family)``, ``docs/observations.md``.
 
     **Reward** dense ``sum_k exp(-s (m d_pos + d_rot))`` or sparse ``success - 1``; PenSpin
     ``w_x - 15 |z_bottom - z_top|``. ``info["is_success"]`` every step.
@@ -73,6 +78,13 @@ class HandEnv(gym.Env):
 
     **State** ``get_state()`` / ``set_state(snapshot)``: the full integration state plus goal
     and step count; steps after a restore are bit-identical to the original run.
+
+    **Rendering** ``render_mode="rgb_array"``, ``width`` x ``height`` pixels, through ``camera``:
+    None (the default) the scene's fixed camera ``"view"``, which frames both hands, the objects
+    and the goal markers (see :mod:`dexterity.envs.families`); another camera of the model by
+    name; ``"free"`` a free camera that starts at the family's view and is moved through
+    ``env.free_camera`` (an ``MjvCamera``: ``lookat``, ``distance``, ``azimuth``, ``elevation``); or
+    a :class:`~dexterity.envs.scenes.Camera`, a free camera placed there.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
@@ -98,6 +110,7 @@ class HandEnv(gym.Env):
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
+        camera: str | Camera | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; available: {self.metadata['render_modes']}")
@@ -116,6 +129,7 @@ class HandEnv(gym.Env):
         self._steps = 0
         self._renderer: mujoco.Renderer | None = None
         self._render_data: mujoco.MjData | None = None
+        self.render_camera, self.free_camera = self._camera(camera)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.task.action_size,), dtype=np.float32)
         self.observation_space = self._observation_space(
@@ -173,12 +187,21 @@ class HandEnv(gym.Env):
         mujoco.mj_copyData(scratch, self.model, data)
         self._place_targets(scratch.qpos)
         mujoco.mj_forward(self.model, scratch)
-        camera = mujoco.MjvCamera()
-        view = self.family.camera
-        camera.lookat[:], camera.distance = view.lookat, view.distance
-        camera.azimuth, camera.elevation = view.azimuth, view.elevation
+        camera = self.free_camera if self.render_camera == FREE_CAMERA else self.render_camera
         self._renderer.update_scene(scratch, camera)
         return self._renderer.render()
+
+    def _camera(self, camera: str | Camera | None) -> tuple[str, mujoco.MjvCamera]:
+        """The camera ``render`` uses (a model camera's name or ``"free"``) and the free camera."""
+        if isinstance(camera, Camera):
+            return FREE_CAMERA, camera.free_camera()
+        free = self.family.camera.free_camera()
+        if camera is None:
+            return VIEW_CAMERA, free
+        names = [self.model.camera(i).name for i in range(self.model.ncam)]
+        if not isinstance(camera, str) or camera not in (*names, FREE_CAMERA):
+            raise ValueError(f"unknown camera {camera!r}; this scene has {', '.join(names)} and {FREE_CAMERA!r}")
+        return camera, free
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -27,6 +27,15 @@ HIDDEN = "hidden"
 FLOOR_GEOM = "floor0"
 """The floor geom of the single-hand scene files."""
 
+VIEW_CAMERA = "view"
+"""The camera every composed scene has: the family's view of both hands, objects and goals."""
+BACKDROP = "backdrop"
+"""The drawn floor, a plane geom of the world body without contacts: for depth only, no physics."""
+BACKDROP_MATERIAL = "material:backdrop"
+BACKDROP_TEXTURE = "texture:backdrop"
+KEY_LIGHT = "light0"
+"""The scene files' directional light; composed scenes let it cast shadows."""
+
 
 def hand_suffix(hand: int) -> str:
     """Name suffix of the ``hand``-th hand (0: none, 1: ``_2``)."""

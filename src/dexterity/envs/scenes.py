@@ -6,6 +6,10 @@ hand mount is moved, a second hand is attached with the name suffix ``_2``, base
 actuators are added for moving hands, and the object and its goal marker are re-attached after
 the hands so that the joint order (hand 1, hand 2, object, target, object_2, target_2) matches
 the original models, whose published trajectories and stored states depend on it.
+
+A scene's :class:`View` is presentation only: a fixed camera, a drawn floor without contacts, a
+neutral sky and a shadow-casting light. It adds no body, joint, actuator or colliding geom (so the
+state vector keeps its size), and a scene composed without it steps to the same bits.
 """
 
 from __future__ import annotations
@@ -61,6 +65,56 @@ BASE_AXES: tuple[BaseAxis, ...] = (
 
 
 @dataclass(frozen=True)
+class Camera:
+    """A view as MuJoCo's free camera (``MjvCamera``) fields, degrees, and its vertical field of view.
+
+    The scene's fixed camera is placed from it (:meth:`pose`), so the fixed camera and a free camera
+    with these fields (``fovy`` being the model's default, 45) see the same picture.
+    """
+
+    lookat: Vec3
+    distance: float
+    azimuth: float
+    elevation: float
+    fovy: float = 45.0
+
+    def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit vectors forward (the viewing direction), up and right, as ``mjv_updateCamera`` makes them."""
+        az, el = np.radians(self.azimuth), np.radians(self.elevation)
+        forward = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        up = np.array([-np.sin(el) * np.cos(az), -np.sin(el) * np.sin(az), np.cos(el)])
+        return forward, up, np.cross(forward, up)
+
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Position and orientation (quaternion w x y z) of the fixed camera: it looks along its -z."""
+        forward, up, right = self.axes()
+        position = np.asarray(self.lookat, dtype=np.float64) - self.distance * forward
+        quaternion = np.zeros(4)
+        mujoco.mju_mat2Quat(quaternion, np.column_stack([right, up, -forward]).ravel())
+        return position, quaternion
+
+    def free_camera(self) -> mujoco.MjvCamera:
+        camera = mujoco.MjvCamera()
+        camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+        camera.lookat[:], camera.distance = self.lookat, self.distance
+        camera.azimuth, camera.elevation = self.azimuth, self.elevation
+        return camera
+
+
+@dataclass(frozen=True)
+class View:
+    """What a scene looks like, no physics: its camera and the height of the drawn floor.
+
+    ``floor_z`` None draws the floor where the physical one is; the catching scenes' physical floor
+    lies 1 m down, out of reach, and theirs is drawn just below the hands, where the shadows fall.
+    """
+
+    camera: Camera
+    floor_z: float | None = None
+    floor_tile: float = 0.1  # edge of one checker square, metres
+
+
+@dataclass(frozen=True)
 class SceneLayout:
     """Everything that distinguishes one scene family from another."""
 
@@ -68,6 +122,7 @@ class SceneLayout:
     moving_bases: bool = False
     object_starts: tuple[Vec3, ...] = ((1.0, 0.87, 0.2),)
     floor_z: float | None = None  # None keeps the single-hand file's floor
+    view: View | None = None  # None: the scene files' look, no camera of its own
 
     def __post_init__(self) -> None:
         if len(self.hands) not in (1, 2):
@@ -198,10 +253,17 @@ def _compose(layout: SceneLayout, object_name: str) -> mujoco.MjModel:
     # Native CCD changes contact points enough that the authors' trajectories diverge in a few
     # steps; MuJoCo 2.0, which produced them, had none.
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_NATIVECCD
+    # the second hand's spec, which the composed spec refers to until it is compiled
+    template = _add_second_hand_and_objects(spec, layout, source, object_name) if len(layout.hands) > 1 else None
+    if layout.view is not None:
+        _dress(spec, layout.view)
+    model = spec.compile()
+    del template
+    return model
 
-    if len(layout.hands) == 1:
-        return spec.compile()
 
+def _add_second_hand_and_objects(spec: mujoco.MjSpec, layout: SceneLayout, source, object_name: str) -> mujoco.MjSpec:
+    """Hand mounts, hand 2, the objects and the base actuators; returns hand 2's spec to keep alive."""
     if layout.floor_z is not None:
         floor = spec.geom(names.FLOOR_GEOM)
         floor.pos = np.array([floor.pos[0], floor.pos[1], layout.floor_z])
@@ -231,8 +293,64 @@ def _compose(layout: SceneLayout, object_name: str) -> mujoco.MjModel:
         # action layout of the original: [40:46] hand 2's base, then [46:52] hand 1's base
         for index in reversed(range(len(layout.hands))):
             _add_base_actuators(spec, index)
-    # compiled here, while the template whose elements the spec refers to is alive
-    return spec.compile()
+    return template
+
+
+# a light grey sky fading to grey at the horizon, and a two-tone grey checker floor
+SKY_TOP, SKY_HORIZON = (0.93, 0.94, 0.96), (0.66, 0.68, 0.72)
+FLOOR_LIGHT, FLOOR_DARK = (0.56, 0.56, 0.55), (0.47, 0.47, 0.46)
+FLOOR_HALF_SIZE = 4.0  # metres each way from the scene's centre
+# from above and from behind the cameras: the shadows fall on the floor beyond the hands, in view
+KEY_LIGHT_DIRECTION = (0.5, 0.2, -1.0)
+KEY_LIGHT_DIFFUSE, HEADLIGHT_AMBIENT = (0.65, 0.65, 0.65), (0.25, 0.25, 0.25)
+
+
+def _dress(spec: mujoco.MjSpec, view: View) -> None:
+    """The view's camera, floor, sky and shadows: rendering only.
+
+    The floor is a plane geom of the world body without contacts (contype and conaffinity 0). A
+    body of its own would be simpler, but every body adds its applied force (6 numbers) to the
+    integration state, and the stored states of demonstrations would no longer fit.
+    """
+    for texture in spec.textures:
+        if texture.type == mujoco.mjtTexture.mjTEXTURE_SKYBOX:
+            texture.builtin = mujoco.mjtBuiltin.mjBUILTIN_GRADIENT
+            texture.rgb1, texture.rgb2 = list(SKY_TOP), list(SKY_HORIZON)
+    light = spec.light(names.KEY_LIGHT)
+    light.castshadow, light.diffuse, light.dir = True, list(KEY_LIGHT_DIFFUSE), list(KEY_LIGHT_DIRECTION)
+    spec.visual.headlight.ambient = list(HEADLIGHT_AMBIENT)  # grey, not black, shadows
+
+    spec.add_texture(
+        name=names.BACKDROP_TEXTURE,
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=list(FLOOR_LIGHT),
+        rgb2=list(FLOOR_DARK),
+        width=256,
+        height=256,
+    )
+    material = spec.add_material(name=names.BACKDROP_MATERIAL)
+    textures = [""] * int(mujoco.mjtTextureRole.mjNTEXROLE)
+    textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = names.BACKDROP_TEXTURE
+    material.textures = textures
+    # a checker texture holds 2 x 2 squares; texuniform repeats it per metre
+    material.texrepeat = [0.5 / view.floor_tile] * 2
+    material.texuniform = True
+    material.specular, material.shininess, material.reflectance = 0.1, 0.1, 0.0
+
+    centre = np.asarray(view.camera.lookat, dtype=np.float64)
+    floor_z = spec.geom(names.FLOOR_GEOM).pos[2] if view.floor_z is None else view.floor_z
+    floor = spec.worldbody.add_geom(
+        name=names.BACKDROP,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[FLOOR_HALF_SIZE, FLOOR_HALF_SIZE, 0.1],
+        pos=[centre[0], centre[1], floor_z],
+    )
+    floor.material = names.BACKDROP_MATERIAL
+    floor.contype, floor.conaffinity = 0, 0
+
+    position, quaternion = view.camera.pose()
+    spec.worldbody.add_camera(name=names.VIEW_CAMERA, pos=position, quat=quaternion, fovy=view.camera.fovy)
 
 
 @functools.lru_cache(maxsize=32)
