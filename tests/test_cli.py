@@ -540,3 +540,17 @@ def test_a_second_plan_process_on_a_run_in_use_refuses_naming_the_first(tmp_path
     assert result.returncode == 2
     one_line_error(result, f"{run} is in use by process {os.getpid()}", "wait for it to finish")
     assert not run.exists() and not list(tmp_path.iterdir())
+
+
+@pytest.mark.render
+def test_demo_plans_films_and_names_the_video_after_its_run(tmp_path, monkeypatch, capsys):
+    from dexterity import cli
+    from dexterity.planning.config import PRESETS, preset
+
+    tiny = preset("paper", horizon=2, iterations=1, population=20, elite_frac=0.1, name="demo-test")
+    monkeypatch.setitem(PRESETS, "demo-test", tiny)
+    monkeypatch.setattr(cli, "DEMO_PRESET", "demo-test")
+    cli.main(["demo", "--out", str(tmp_path), "--no-progress"])
+    video = tmp_path / "EggHandOver-v0_demo-test_seed0.mp4"
+    assert video.stat().st_size > 0 and (tmp_path / "EggHandOver-v0_demo-test_seed0.npz").is_file()
+    assert f"video -> {video}" in capsys.readouterr().out
