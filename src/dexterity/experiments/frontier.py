@@ -257,7 +257,11 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
         return_ax.set_xlabel("simulated env steps / episode")
     axes[0, 0].set_ylabel("success rate (last step)")
     axes[1, 0].set_ylabel("mean sum of rewards")
-    axes[0, -1].legend(fontsize=7, frameon=False, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    handles = {}  # every method once, whichever column it appears in
+    for ax in axes[0]:
+        handles.update(zip(*reversed(ax.get_legend_handles_labels())))
+    axes[0, -1].legend(handles.values(), handles.keys(), fontsize=7, frameon=False, loc="center left",
+                       bbox_to_anchor=(1.0, 0.5))  # fmt: skip
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
