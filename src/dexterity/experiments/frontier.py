@@ -11,6 +11,7 @@ steps each episode actually used (log scale), with the authors' published point 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 from collections import defaultdict
 from collections.abc import Sequence
@@ -105,16 +106,29 @@ def run_frontier(
     if plan:
         demos = plan_runs([run for run, _, _ in planned], out, threads, progress, ray)
     else:
-        planned = [item for item in planned if _finished(item[0], out)]
-        demos = [load_demonstration(run.path(out)) for run, _, _ in planned]
+        finished = [(item, _finished(item[0], out)) for item in planned]
+        planned = [item for item, demo in finished if demo is not None]
+        demos = [demo for _, demo in finished if demo is not None]
     points = summarise_points(demos, [(method, budget) for _, method, budget in planned])
     write_summary(out, points)
     plot_frontier(points, out / "frontier.png")
     return points
 
 
-def _finished(run: Run, out: Path) -> bool:
-    return run.path(out).is_file() and load_demonstration(run.path(out)).steps == run.steps
+def _finished(run: Run, out: Path) -> Demonstration | None:
+    """The run's demonstration if it is complete, read once; None while unplanned or unfinished."""
+    if not run.path(out).is_file():
+        return None
+    demo = load_demonstration(run.path(out))
+    return demo if demo.steps == run.steps else None
+
+
+@functools.cache
+def _task(env_id: str):
+    """The task of ``env_id`` (composing its scene takes a while; a summary asks for it per run)."""
+    from dexterity.envs.registry import make_planning_env
+
+    return make_planning_env(env_id).task
 
 
 NEAR_GOAL = 0.05
@@ -129,12 +143,11 @@ def phase_costs(demo: Demonstration) -> dict[str, float]:
     ``holding``: the rest. A phase never reached gets the episode's remaining steps in the one
     before it, so the three always add up to the episode's simulated steps.
     """
-    from dexterity.envs.registry import make_planning_env
     from dexterity.envs.rewards import pose_distances
+    from dexterity.sim.state import state_slices
 
-    task = make_planning_env(demo.env_id).task
-    nq = task.model.nq
-    qpos = np.asarray(demo.states)[:, 1 : 1 + nq]  # mjSTATE_INTEGRATION: time, then qpos
+    task = _task(demo.env_id)
+    qpos = np.asarray(demo.states)[:, state_slices(task.model)["qpos"]]
     distance = pose_distances(task.achieved_goal(qpos), np.broadcast_to(demo.goal, (len(qpos), len(demo.goal))))[0]
     arrived = np.flatnonzero(np.all(distance < NEAR_GOAL, axis=-1))
     solved = np.flatnonzero(np.asarray(demo.success) == 1.0)

@@ -165,20 +165,19 @@ def plot_learning(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from dexterity.rl.curves import EvalRecord, band
+
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     colour = 0
     for label, curves in learners.items():
-        steps = sorted({row["step"] for curve in curves for row in curve})
         if every_run:
             for k, curve in enumerate(curves):
                 ax.plot([r["step"] for r in curve], [r["eval_return"] for r in curve], color=f"C{colour}",
                         alpha=0.8, label=label if k == 0 else None)  # fmt: skip
         else:
-            values = [[r["eval_return"] for c in curves for r in c if r["step"] == s] for s in steps]
-            ax.plot(steps, [np.median(v) for v in values], color=f"C{colour}", label=f"{label} ({len(curves)} seeds)")
-            ax.fill_between(
-                steps, [min(v) for v in values], [max(v) for v in values], color=f"C{colour}", alpha=0.2, lw=0
-            )
+            steps, median, low, high = band([[EvalRecord(**row) for row in curve] for curve in curves], "eval_return")
+            ax.plot(steps, median, color=f"C{colour}", label=f"{label} ({len(curves)} seeds)")
+            ax.fill_between(steps, low, high, color=f"C{colour}", alpha=0.2, lw=0)
         colour += 1
     right = ax.get_xlim()[1] if learners else 1.0
     for label, returns in planners.items():
