@@ -36,18 +36,27 @@ def map_runs(
     function: Callable[..., Any],
     jobs: Sequence[dict[str, Any]],
     cpus_per_run: int,
-    address: str = LOCAL,
+    address: str | None = LOCAL,
     describe: Callable[[Any], str] = str,
     desc: str = "runs",
     progress: bool = True,
 ) -> list[Any]:
     """``[function(**job) for job in jobs]``, each call a Ray task holding ``cpus_per_run`` CPUs.
 
+    ``address`` None runs the jobs one after another in this process (no Ray needed), printing
+    the same line per finished run, so every caller has one way to run many runs.
+
     Results come back in the order of ``jobs``; a line per finished run (``describe(result)``) is
     printed above a progress bar as runs finish. ``address`` is ``"local"`` (a Ray instance on this
     machine, shut down afterwards), ``"auto"`` (the cluster this machine belongs to) or a
     ``ray://host:port`` client address. Exceptions raised by a run are raised here.
     """
+    if address is None:
+        results = []
+        for job in jobs:
+            results.append(function(**job))
+            print(describe(results[-1]))
+        return results
     if cpus_per_run < 1:
         raise ValueError(f"each run needs at least one CPU on Ray, got {cpus_per_run}")
     ray = _ray()

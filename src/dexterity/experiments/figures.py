@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dexterity.cluster import map_runs
 from dexterity.evaluation import Summary, columns, plot_summary
 from dexterity.experiments.budget import PAPER_RL_STEPS, paper_planner, planner_runs, rl_steps
 from dexterity.experiments.reference import AUTHORS
@@ -176,12 +177,7 @@ def _her_results(spec, out, budget, seeds, episode_steps, eval_episodes, ray, th
         for method in spec.learners
         for seed in range(seeds)
     ]
-    if ray is None:
-        trained = [train_her(**job) for job in jobs]
-    else:
-        from dexterity.cluster import map_runs
-
-        trained = map_runs(train_her, jobs, max(threads, 1), ray, lambda r: f"{r.env_id} {r.method} seed {r.seed}")
+    trained = map_runs(train_her, jobs, max(threads, 1), ray, lambda r: f"{r.env_id} {r.method} seed {r.seed}")
     results = []
     for env_id in spec.tasks:
         for method in spec.learners:

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from dexterity.cluster import map_runs
 from dexterity.experiments.budget import planner_runs, rl_steps
 from dexterity.files import atomic_write_bytes, atomic_write_json
 from dexterity.planning.runs import plan_runs
@@ -54,12 +55,7 @@ def _train_all(learners: dict[str, str], out: Path, seeds: int, steps: int, demo
         for preset_name in learners.values()
         for seed in range(seeds)
     ]
-    if ray is None:
-        curves = [_train_job(**job) for job in jobs]
-    else:
-        from dexterity.cluster import map_runs
-
-        curves = map_runs(_train_job, jobs, max(threads, 1), ray, lambda curve: f"trained to step {curve[-1]['step']}")
+    curves = map_runs(_train_job, jobs, max(threads, 1), ray, lambda curve: f"trained to step {curve[-1]['step']}")
     by_label: dict[str, list[list[dict]]] = {label: [] for label in learners}
     for job, curve in zip(jobs, curves):
         label = next(label for label, name in learners.items() if name == job["preset_name"])

@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from dexterity.cluster import map_runs
 from dexterity.data.demonstration import Demonstration
 from dexterity.planning.config import PlannerConfig
 from dexterity.planning.runner import paper_episode_steps, plan_episode
@@ -77,23 +78,8 @@ def plan_runs(
             "episode_steps": run.episode_steps,
             "checkpoint": run.path(out),
             "nthread": threads,
+            "progress": progress and ray is None,  # on Ray, one bar over the runs instead
         }
         for run in runs
     ]
-    if ray is None:
-        demos = []
-        for job in jobs:
-            demos.append(plan_episode(**job, progress=progress))
-            print(describe(demos[-1]))
-        return demos
-    from dexterity.cluster import map_runs
-
-    return map_runs(
-        plan_episode,
-        [{**job, "progress": False} for job in jobs],
-        threads,
-        ray,
-        describe,
-        desc=f"{len(jobs)} episodes",
-        progress=progress,
-    )
+    return map_runs(plan_episode, jobs, threads, ray, describe, desc=f"{len(jobs)} episodes", progress=progress)
