@@ -18,6 +18,17 @@ def test_runs_are_scaled_to_each_budget_and_named_after_it():
         assert abs(run.config.nominal_sim_steps(50) - budget) < 0.05 * budget
 
 
+def test_a_stopped_confirmation_has_planned_the_same_seeds_on_every_task():
+    runs = frontier_runs(["EggHandOver-v0", "PenHandOver-v0"], ["icem"], [0.5e6], [3, 4, 5])
+    assert [(run.env_id, run.seed) for run, _, _ in runs] == [
+        ("EggHandOver-v0", 3), ("PenHandOver-v0", 3),
+        ("EggHandOver-v0", 4), ("PenHandOver-v0", 4),
+        ("EggHandOver-v0", 5), ("PenHandOver-v0", 5),
+    ]  # fmt: skip
+    for run, _, budget in runs:
+        assert abs(run.config.nominal_sim_steps(50) - budget) < 0.05 * budget
+
+
 def test_frontier_end_to_end_resumes_without_replanning(tmp_path, monkeypatch):
     arguments = dict(
         tasks=["EggHandOver-v0"],

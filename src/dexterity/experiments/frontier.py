@@ -66,7 +66,9 @@ def frontier_runs(
     overrides: dict[str, object] | None = None,
     episode_steps: int | None = None,
 ) -> list[tuple[Run, str, float]]:
-    """Every (run, method, budget), budgets outermost so the cheap points finish first.
+    """Every (run, method, budget): budgets outermost so the cheap points finish first, then
+    methods, then seeds, tasks innermost, so an experiment stopped part way has planned the
+    same seeds on every task (a confirmation cut short is still balanced).
 
     A method is a preset name, or a preset with overrides spelt as run names spell them
     (``spline+patience=2``); ``overrides`` apply to every method.
@@ -74,12 +76,16 @@ def frontier_runs(
     runs = []
     for budget in budgets:
         for method in methods:
-            for env_id in tasks:
-                name, own = parse_preset_spec(method)
-                base = preset(name, **{**own, **(overrides or {})})
-                steps = Run(env_id, base, 0, episode_steps).steps
-                config = scaled_to_budget(base, budget, steps)
-                runs.extend((Run(env_id, config, seed, episode_steps), method, budget) for seed in seeds)
+            name, own = parse_preset_spec(method)
+            base = preset(name, **{**own, **(overrides or {})})
+            configs = {
+                env_id: scaled_to_budget(base, budget, Run(env_id, base, 0, episode_steps).steps) for env_id in tasks
+            }
+            runs.extend(
+                (Run(env_id, configs[env_id], seed, episode_steps), method, budget)
+                for seed in seeds
+                for env_id in tasks
+            )
     return runs
 
 
