@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 
-from dexterity.experiments.frontier import format_points, frontier_runs, run_frontier
+import pytest
+
+from dexterity.experiments.frontier import Point, format_points, frontier_runs, run_frontier, wilson_interval
 from dexterity.planning import planner as planner_module
 
 
@@ -72,3 +74,29 @@ def test_phases_split_an_episodes_cost_at_arrival_and_first_success():
     assert phases["arrived_at_step"] <= 23
     assert phases["transfer"] + phases["precision"] + phases["holding"] == 792_000
     assert phases["holding"] == sum(demo.plan_sim_steps[23:])
+
+
+def test_wilson_interval_matches_the_hand_computed_bounds():
+    # z = 1.96: 7/10 -> (0.3968, 0.8922); 0/3 -> (0, 0.5615); 10/10 -> (0.7225, 1)
+    assert wilson_interval(7, 10) == pytest.approx((0.3968, 0.8922), abs=1e-4)
+    assert wilson_interval(0, 3) == pytest.approx((0.0, 0.5615), abs=1e-4)
+    assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+    with pytest.raises(ValueError, match="at least one trial"):
+        wilson_interval(0, 0)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "solved", "mean_return", "expected"),
+    [
+        ("EggHandOver-v0", 9, 21.3, True),  # authors 53/54 = 98.1% and 26.6: needs >= 88.1% and >= 21.28
+        ("EggHandOver-v0", 8, 30.0, False),  # 80% is more than 10 points below
+        ("EggHandOver-v0", 10, 21.2, False),  # below 80% of their return
+        ("PenSpin-v0", 10, 99.0, None),  # nothing published to compare with
+    ],
+)
+def test_the_goal_is_the_authors_rate_within_ten_points_and_four_fifths_of_their_return(
+    env_id, solved, mean_return, expected
+):
+    point = Point(env_id, "icem", 0.5e6, list(range(10)), [True] * solved + [False] * (10 - solved),
+                  [mean_return] * 10, [1] * 10, [1.0] * 10)  # fmt: skip
+    assert point.meets_goal() is expected

@@ -57,6 +57,39 @@ class Point:
     def mean_return(self) -> float:
         return float(np.mean(self.returns))
 
+    @property
+    def success_interval(self) -> tuple[float, float]:
+        """95% Wilson interval of the success rate: what its seeds can and cannot rule out."""
+        return wilson_interval(sum(self.solved), len(self.solved))
+
+    def meets_goal(self) -> bool | None:
+        """The planning issue's goal: the authors' success rate within 10 points and at least 80% of
+        their mean sum of rewards (None where they published nothing for the task)."""
+        reference = AUTHORS.get(self.env_id)
+        if reference is None:
+            return None
+        return bool(
+            self.success_rate >= reference.success_rate - GOAL_RATE_GAP
+            and self.mean_return >= GOAL_RETURN_SHARE * reference.mean_return
+        )
+
+
+GOAL_RATE_GAP = 0.10
+GOAL_RETURN_SHARE = 0.8
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a binomial rate (written out: scipy for one formula is not
+    worth a dependency). Unlike the normal approximation it stays inside [0, 1] and is not empty
+    at 0 or n successes, which is where few-seed results sit."""
+    if trials < 1:
+        raise ValueError(f"a rate needs at least one trial, got {trials}")
+    rate = successes / trials
+    scale = 1 + z**2 / trials
+    centre = (rate + z**2 / (2 * trials)) / scale
+    half = z * np.sqrt(rate * (1 - rate) / trials + z**2 / (4 * trials**2)) / scale
+    return float(max(centre - half, 0.0)), float(min(centre + half, 1.0))
+
 
 def frontier_runs(
     tasks: Sequence[str],
@@ -200,6 +233,8 @@ def write_summary(out: Path, points: Sequence[Point]) -> dict:
                 "mean_return": p.mean_return,
                 "mean_sim_steps": float(np.mean(p.sim_steps)),
                 "median_seconds": float(np.median(p.seconds)),
+                "success_interval_95": list(p.success_interval),
+                "meets_goal": p.meets_goal(),
                 "authors_success_rate": None if reference is None else reference.success_rate,
                 "authors_mean_return": None if reference is None else reference.mean_return,
                 "authors_sim_steps": None if reference is None else reference.sim_steps,
@@ -221,24 +256,30 @@ def format_points(points: Sequence[Point]) -> str:
     rows = []
     for p in points:
         ref = AUTHORS.get(p.env_id)
+        low, high = p.success_interval
+        goal = p.meets_goal()
         rows.append(
             [
                 p.env_id,
                 p.method,
                 budget_label(p.budget),
                 f"{sum(p.solved)}/{len(p.solved)}",
+                f"{low:.0%}-{high:.0%}",
                 f"{p.mean_return:.2f}",
                 "-" if ref is None else f"{ref.success_rate:.0%} {ref.mean_return:.1f}",
+                "-" if goal is None else ("yes" if goal else "no"),
                 f"{np.mean(p.sim_steps):.3g}",
                 f"{np.median(p.seconds):.0f}",
             ]
         )
-    return columns(["task", "method", "budget", "solved", "return", "authors", "sim steps", "s/ep"], rows)
+    header = ["task", "method", "budget", "solved", "95% CI", "return", "authors", "goal", "sim steps", "s/ep"]
+    return columns(header, rows)
 
 
 def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
-    """A column per task: success rate (top) and mean sum of rewards (bottom) against the mean
-    simulated steps per episode, a line per method, the authors' published point as a star."""
+    """A column per task: success rate (top, with its 95% Wilson interval) and mean sum of rewards
+    (bottom) against the mean simulated steps per episode, a line per method, the authors'
+    published point as a star."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -254,7 +295,9 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
             if not mine:
                 continue
             steps = [np.mean(p.sim_steps) for p in mine]
-            success_ax.plot(steps, [p.success_rate for p in mine], "o-", color=f"C{k}", label=method)
+            rates = np.array([p.success_rate for p in mine])
+            spans = np.abs(np.array([p.success_interval for p in mine]).T - rates)  # Wilson 95%
+            success_ax.errorbar(steps, rates, yerr=spans, fmt="o-", color=f"C{k}", capsize=2, label=method)
             for p, x in zip(mine, steps):
                 success_ax.annotate(
                     f"{sum(p.solved)}/{len(p.solved)}",
