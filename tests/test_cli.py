@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -554,3 +555,14 @@ def test_demo_plans_films_and_names_the_video_after_its_run(tmp_path, monkeypatc
     video = tmp_path / "EggHandOver-v0_demo-test_seed0.mp4"
     assert video.stat().st_size > 0 and (tmp_path / "EggHandOver-v0_demo-test_seed0.npz").is_file()
     assert f"video -> {video}" in capsys.readouterr().out
+
+
+def test_an_unknown_gl_backend_is_named_with_the_values_that_work():
+    environment = {**os.environ, "MUJOCO_GL": "openg1"}
+    result = subprocess.run(
+        [sys.executable, "-m", "dexterity.cli", "envs"], capture_output=True, text=True, timeout=300, env=environment
+    )
+    assert result.returncode != 0
+    last = result.stderr.strip().splitlines()[-1]
+    assert "MUJOCO_GL='openg1' is not an OpenGL backend" in last
+    assert "egl, osmesa" in last and "unset it" in last
