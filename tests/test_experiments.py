@@ -43,6 +43,28 @@ def test_experiment_runs_end_to_end_and_resumes_without_redoing_runs(name, tmp_p
     assert [(r.returns, r.cost, r.seconds) for r in again] == [(r.returns, r.cost, r.seconds) for r in results]
 
 
+def test_figures_given_one_runs_folder_plan_the_episodes_they_share_once(tmp_path, monkeypatch):
+    calls = []
+    plan = planner_module.Planner.plan
+
+    def counted(self, *args, **kwargs):
+        calls.append(self.config.name)
+        return plan(self, *args, **kwargs)
+
+    monkeypatch.setattr(planner_module.Planner, "plan", counted)
+    tiny = {**TINY, "planner_overrides": {"horizon": 1}, "episode_steps": 1}  # one plan per episode
+    two_hand = run_experiment("two-hand-tasks", tmp_path / "fig3", progress=False, runs=tmp_path / "runs", **tiny)
+    assert len(calls) == 6 * 2  # six tasks, TOPDM and MPPI kappa 20
+    calls.clear()
+    ablation = run_experiment("ablation", tmp_path / "fig4", progress=False, runs=tmp_path / "runs", **tiny)
+    # of its 3 tasks x 4 methods, TOPDM on EggHandOver and EggCatchUnderarm were Figure 3's
+    assert len(calls) == 3 * 4 - 2
+    mine = {(r.env_id, r.method): r.returns for r in ablation}
+    theirs = {(r.env_id, r.method): r.returns for r in two_hand}
+    assert mine[("EggHandOver-v0", "TOPDM")] == theirs[("EggHandOver-v0", "TOPDM")]
+    assert not (tmp_path / "fig4" / "episodes").exists()
+
+
 def test_figure_has_the_papers_panels_and_the_authors_column(tmp_path):
     results = run_experiment("ablation", tmp_path, progress=False, **TINY)
     rows = summary_rows(results)

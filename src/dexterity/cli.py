@@ -235,7 +235,7 @@ def cmd_experiment(args: argparse.Namespace) -> None:
 
     results = run_experiment(
         args.name, out, args.budget, args.seeds, args.preset, args.ray, args.threads, args.episode_steps,
-        overrides, args.eval_episodes, not args.no_progress,
+        overrides, args.eval_episodes, not args.no_progress, args.runs,
     )  # fmt: skip
     print()
     print(format_results(results))
@@ -294,6 +294,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", type=float, default=0.01, help="fraction of the paper's budget (default 0.01)")
     p.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per method and task (default 3)")
     p.add_argument("--out", default=None, help="results folder (default runs/experiments/NAME)")
+    p.add_argument(
+        "--runs", default=None, metavar="DIR",
+        help="planned episodes (default OUT/episodes); figures given one folder plan a shared episode once",
+    )  # fmt: skip
     p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="TOPDM columns' planner (default: paper)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override every planner's setting")
     p.add_argument("--episode-steps", type=int, default=None, help="shorter episodes (default: the paper's)")

@@ -121,19 +121,24 @@ def run_experiment(
     planner_overrides: dict[str, object] | None = None,
     eval_episodes: int = 10,
     progress: bool = True,
+    runs: str | os.PathLike | None = None,
 ) -> list[MethodResult]:
     """Run (or finish) every run of experiment ``name`` into ``out``; write the summary and figure.
 
     ``budget`` is the fraction of the paper's budget for every method; ``planner_overrides``
     (``--set``) change every planner before it is scaled to the budget, and ``episode_steps``
     shortens episodes: both are for smoke tests and quick looks, and both are recorded.
+    ``runs`` is the folder of planned episodes (default ``out/episodes``): figures given the same
+    one plan an episode they share (same task, planner and seed: the ablation's TOPDM columns are
+    Figures 2's and 3's) once.
     """
     spec = experiment(name)
     if seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {seeds}")
     out = Path(out)
+    episodes = Path(runs) if runs is not None else out / "episodes"
     planned = planner_runs(spec.tasks, spec.planners, budget, seeds, topdm_preset, planner_overrides, episode_steps)
-    demos = plan_runs([run for _, run in planned], out / "episodes", threads, progress, ray) if planned else []
+    demos = plan_runs([run for _, run in planned], episodes, threads, progress, ray) if planned else []
     results = [
         _planner_result(spec, planned, demos, env_id, method, budget)
         for env_id in spec.tasks
