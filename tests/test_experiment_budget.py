@@ -42,6 +42,19 @@ def test_a_fraction_scales_the_simulated_steps_and_nothing_else():
     assert tenth.with_overrides(population=1000, name=full.name) == full
 
 
+def test_below_topdms_smallest_population_its_iterations_shrink_so_every_method_keeps_the_budget():
+    # 0.1% of 20.2M = 20,200 steps. TOPDM's smallest population that keeps an elite is 11 (5% of 10
+    # rounds to none); with N_i 2 the public code's schedule sums to 5 + 6x4 + 6x3 + 6x2 + 31x1 = 90
+    # iterations over 50 steps: 90 x 11 x 20 = 19,800 steps. MPPI's floor is 2 rollouts (40,400
+    # steps at N_i 20), so it too comes down by its iterations.
+    topdm = method_config("TOPDM", "EggHandOver-v0", 0.001)
+    assert (topdm.population, topdm.iterations, topdm.horizon) == (11, 2, 20)
+    assert topdm.nominal_sim_steps(50) == 19_800
+    mppi = method_config("MPPI kappa 20", "EggHandOver-v0", 0.001)
+    assert mppi.population == 2 and mppi.iterations < 20 and mppi.horizon == 20
+    assert abs(mppi.nominal_sim_steps(50) - 20_200) <= 0.02 * 20_200
+
+
 def test_another_preset_gets_the_same_number_of_steps():
     lean = method_config("TOPDM", "EggHandOver-v0", 0.025, topdm_preset="spline")
     assert lean.knots == 5 and abs(lean.nominal_sim_steps(50) - 0.025 * 20_200_000) < 0.05 * 0.025 * 20_200_000

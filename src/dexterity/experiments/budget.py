@@ -1,8 +1,9 @@
 """A fraction of the paper's budget, for every method of every experiment.
 
 ``--budget F`` scales what each method spends: a planner's simulated environment steps per
-episode (by its population, keeping the horizon and the iteration schedule the paper chose), an
-RL method's environment steps of training. At ``F = 1`` every method gets exactly the paper's
+episode (by its population, keeping the horizon and the iteration schedule the paper chose, and
+by the schedule's N_i once the population is at its smallest), an RL method's environment steps
+of training. At ``F = 1`` every method gets exactly the paper's
 settings (Appendix A; tested).
 """
 

@@ -296,8 +296,11 @@ def scaled_to_budget(config: PlannerConfig, sim_steps: float, episode_steps: int
 
     Scaling the population keeps the horizon and the iteration schedule, the two settings that
     decide what a plan can see and how far it is optimised, as they were tuned. Below the smallest
-    population that keeps an elite, that population is taken (the budget is then exceeded; what
-    an episode simulated is recorded in its demonstration either way).
+    population that keeps an elite, that population is taken and the iteration schedule's N_i is
+    lowered instead (to 1 at the least), so a small budget is still kept and methods compared at
+    one budget really get the same (TOPDM's floor is 11 rollouts, MPPI's 2: keeping TOPDM's
+    floor would hand it several times MPPI's steps). What an episode simulated is recorded in its
+    demonstration either way.
     """
     # steps grow (about) in proportion to the population: search valid populations near the ratio
     estimate = config.population * sim_steps / config.nominal_sim_steps(episode_steps)
@@ -315,6 +318,9 @@ def scaled_to_budget(config: PlannerConfig, sim_steps: float, episode_steps: int
         population += 1
     if best is None:
         raise ValueError(f"no population brings {config.name} to {sim_steps:g} steps per episode")
+    if best.nominal_sim_steps(episode_steps) > sim_steps:  # the smallest population is still too many
+        fewer = (best.with_overrides(iterations=n) for n in range(best.iterations, 0, -1))
+        best = min(fewer, key=lambda c: (abs(c.nominal_sim_steps(episode_steps) - sim_steps), -c.iterations))
     return best.with_overrides(name=f"{config.name.split('@')[0]}@{budget_label(sim_steps)}")
 
 
