@@ -11,6 +11,7 @@ from dexterity.experiments.figures import AUTHORS_LABEL, EXPERIMENTS, run_experi
 from dexterity.planning import planner as planner_module
 
 TINY = {"budget": 1e-5, "seeds": 1, "episode_steps": 2, "planner_overrides": {"horizon": 2}, "eval_episodes": 1}
+TINY_RL = {**TINY, "rl_budget": 2e-5}  # 200 training steps of the paper's 10M
 
 
 def methods_of(spec) -> list[str]:
@@ -20,7 +21,7 @@ def methods_of(spec) -> list[str]:
 @pytest.mark.parametrize("name", sorted(EXPERIMENTS))
 def test_experiment_runs_end_to_end_and_resumes_without_redoing_runs(name, tmp_path, monkeypatch):
     spec = EXPERIMENTS[name]
-    results = run_experiment(name, tmp_path, progress=False, **TINY)
+    results = run_experiment(name, tmp_path, progress=False, **TINY_RL)
     assert [(r.env_id, r.method) for r in results] == [
         *((t, m) for t in spec.tasks for m in spec.planners),
         *((t, m) for t in spec.tasks for m in spec.learners),
@@ -28,6 +29,8 @@ def test_experiment_runs_end_to_end_and_resumes_without_redoing_runs(name, tmp_p
     assert all(len(r.seeds) == 1 and r.cost[0] > 0 for r in results)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["budget_fraction"] == 1e-5 and summary["figure"] == spec.figure
+    assert summary["rl_budget_fraction"] == (2e-5 if spec.learners else None)
+    assert all(r.cost == [200] for r in results if r.method in spec.learners)
     assert len(summary["results"]) == len(results)
     assert (tmp_path / f"{name}.png").stat().st_size > 0
 
@@ -39,7 +42,7 @@ def test_experiment_runs_end_to_end_and_resumes_without_redoing_runs(name, tmp_p
         from dexterity.rl import her
 
         monkeypatch.setattr(her.RandomActionDDPG, "learn", must_not_run)
-    again = run_experiment(name, tmp_path, progress=False, **TINY)
+    again = run_experiment(name, tmp_path, progress=False, **TINY_RL)
     assert [(r.returns, r.cost, r.seconds) for r in again] == [(r.returns, r.cost, r.seconds) for r in results]
 
 

@@ -24,7 +24,8 @@ BUDGET = 6e-6  # 60 training steps of the paper's 10M
 
 def test_penspin_figure_trains_from_its_own_planned_episodes_and_resumes(tmp_path, monkeypatch):
     arguments = dict(
-        budget=BUDGET,
+        budget=BUDGET / 2,  # the planners' (as small as they go); TD3's is rl_budget
+        rl_budget=BUDGET,
         seeds=2,
         episode_steps=3,
         planner_overrides={"horizon": 2},
@@ -35,6 +36,7 @@ def test_penspin_figure_trains_from_its_own_planned_episodes_and_resumes(tmp_pat
     assert set(summary["planner_returns"]) == {"TOPDM", "MPPI"}
     assert all(len(r) == 2 for r in summary["planner_returns"].values())
     assert summary["train_steps_per_run"] == 60 and summary["paper_train_steps"] == 10_000_000
+    assert summary["budget_fraction"] == BUDGET and summary["planner_budget_fraction"] == BUDGET / 2
     assert {label: [r["steps"] for r in runs] for label, runs in summary["learners"].items()} == {
         "TD3": [60, 60],
         "TD3 + demo restarts": [60, 60],

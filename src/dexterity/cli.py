@@ -218,13 +218,14 @@ def cmd_experiment(args: argparse.Namespace) -> None:
         if args.name == "penspin":
             summary = penspin.run_penspin(
                 out, args.budget, args.seeds, demos, args.preset, args.ray, args.threads, args.episode_steps,
-                overrides, parse_overrides(args.td3_set), not args.no_progress,
+                overrides, parse_overrides(args.td3_set), not args.no_progress, args.rl_budget,
             )  # fmt: skip
             for method, returns in summary["planner_returns"].items():
                 print(f"{method:24s} planned returns {', '.join(f'{r:.1f}' for r in returns)}")
         else:
+            rl_budget = args.budget if args.rl_budget is None else args.rl_budget
             summary = penspin.run_action_coupling(
-                out, args.budget, args.seeds, demos or [], args.ray, args.threads, parse_overrides(args.td3_set)
+                out, rl_budget, args.seeds, demos or [], args.ray, args.threads, parse_overrides(args.td3_set)
             )
         for label, runs in summary["learners"].items():
             finals = ", ".join(f"{r['final_eval_return']:.1f}" for r in runs)
@@ -235,7 +236,7 @@ def cmd_experiment(args: argparse.Namespace) -> None:
 
     results = run_experiment(
         args.name, out, args.budget, args.seeds, args.preset, args.ray, args.threads, args.episode_steps,
-        overrides, args.eval_episodes, not args.no_progress, args.runs,
+        overrides, args.eval_episodes, not args.no_progress, args.runs, args.rl_budget,
     )  # fmt: skip
     print()
     print(format_results(results))
@@ -292,6 +293,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("experiment", cmd_experiment, "rerun one of the paper's experiments at a fraction of its budget")
     p.add_argument("name", choices=sorted(EXPERIMENT_NAMES), help="which figure")
     p.add_argument("--budget", type=float, default=0.01, help="fraction of the paper's budget (default 0.01)")
+    p.add_argument(
+        "--rl-budget", type=float, default=None, metavar="F",
+        help="fraction of the paper's 10M training steps for HER and TD3 (default: --budget)",
+    )  # fmt: skip
     p.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per method and task (default 3)")
     p.add_argument("--out", default=None, help="results folder (default runs/experiments/NAME)")
     p.add_argument(

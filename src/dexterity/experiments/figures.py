@@ -122,10 +122,12 @@ def run_experiment(
     eval_episodes: int = 10,
     progress: bool = True,
     runs: str | os.PathLike | None = None,
+    rl_budget: float | None = None,
 ) -> list[MethodResult]:
     """Run (or finish) every run of experiment ``name`` into ``out``; write the summary and figure.
 
-    ``budget`` is the fraction of the paper's budget for every method; ``planner_overrides``
+    ``budget`` is the fraction of the paper's budget for every method (``rl_budget``, when given,
+    for the learners instead: training steps cost far more time than simulated ones); ``planner_overrides``
     (``--set``) change every planner before it is scaled to the budget, and ``episode_steps``
     shortens episodes: both are for smoke tests and quick looks, and both are recorded.
     ``runs`` is the folder of planned episodes (default ``out/episodes``): figures given the same
@@ -145,8 +147,9 @@ def run_experiment(
         for method in spec.planners
     ]
     if spec.learners:
-        results += _her_results(spec, out, budget, seeds, episode_steps, eval_episodes, ray, threads)
-    write_outputs(spec, out, results, budget, topdm_preset, planner_overrides, episode_steps)
+        rl_budget = budget if rl_budget is None else rl_budget
+        results += _her_results(spec, out, rl_budget, seeds, episode_steps, eval_episodes, ray, threads)
+    write_outputs(spec, out, results, budget, rl_budget, topdm_preset, planner_overrides, episode_steps)
     return results
 
 
@@ -258,13 +261,14 @@ def format_results(results: Sequence[MethodResult]) -> str:
     return columns(["task", "method", "success", "return", "our steps", "paper's", "authors"], rows)
 
 
-def write_outputs(spec, out: Path, results, budget, topdm_preset, planner_overrides, episode_steps) -> None:
+def write_outputs(spec, out: Path, results, budget, rl_budget, topdm_preset, planner_overrides, episode_steps) -> None:
     out.mkdir(parents=True, exist_ok=True)
     summary = {
         "experiment": spec.name,
         "figure": spec.figure,
         "note": spec.note,
         "budget_fraction": budget,
+        "rl_budget_fraction": rl_budget if spec.learners else None,
         "topdm_preset": topdm_preset or "paper",
         "planner_overrides": {k: repr(v) for k, v in (planner_overrides or {}).items()},
         "episode_steps": episode_steps,

@@ -75,8 +75,10 @@ def run_penspin(
     planner_overrides: dict[str, object] | None = None,
     td3_overrides: dict[str, object] | None = None,
     progress: bool = True,
+    rl_budget: float | None = None,
 ) -> dict[str, Any]:
-    """Figure 5. ``demos``: restart states for TD3 (default: this experiment's TOPDM episodes)."""
+    """Figure 5. ``demos``: restart states for TD3 (default: this experiment's TOPDM episodes);
+    ``rl_budget``: TD3's fraction of the paper's training steps, when not ``budget``."""
     out = Path(out)
     runs = planner_runs([ENV_ID], PLANNERS, budget, seeds, topdm_preset, planner_overrides, episode_steps)
     planned = plan_runs([run for _, run in runs], out / "episodes", threads, progress, ray)
@@ -85,15 +87,16 @@ def run_penspin(
     }
     if demos is None:
         demos = [run.path(out / "episodes") for method, run in runs if method == "TOPDM"]
-    steps = rl_steps(budget)
-    learners = _train_all(FIGURE_5_LEARNERS, out, seeds, steps, demos, td3_overrides or {}, ray, threads)
+    rl_budget = budget if rl_budget is None else rl_budget
+    learners = _train_all(FIGURE_5_LEARNERS, out, seeds, rl_steps(rl_budget), demos, td3_overrides or {}, ray, threads)
     planner_steps = {m: [int(sum(d.plan_sim_steps)) for (mm, _), d in zip(runs, planned) if mm == m] for m in PLANNERS}
     extra = {
         "planner_returns": planners,
         "planner_sim_steps_per_episode": planner_steps,
         "episode_steps": episode_steps or 250,
     }
-    return _write(out, "penspin", "Figure 5", budget, demos, learners, planners, extra)
+    extra["planner_budget_fraction"] = budget
+    return _write(out, "penspin", "Figure 5", rl_budget, demos, learners, planners, extra)
 
 
 def run_action_coupling(
@@ -120,7 +123,7 @@ def _write(out: Path, name: str, figure: str, budget: float, demos, learners, pl
     summary = {
         "experiment": name,
         "figure": figure,
-        "budget_fraction": budget,
+        "budget_fraction": budget,  # of the paper's training steps
         "train_steps_per_run": steps,
         "paper_train_steps": rl_steps(1.0),
         "demonstrations": [str(d) for d in demos],
