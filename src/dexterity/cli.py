@@ -211,6 +211,9 @@ def cmd_demo(args: argparse.Namespace) -> None:
 def cmd_experiment(args: argparse.Namespace) -> None:
     out = Path(args.out or f"runs/experiments/{args.name}")
     overrides = parse_overrides(args.set)
+    if args.estimate:
+        _print_experiment_cost(args, overrides)
+        return
     if args.name in ("penspin", "action-coupling"):
         from dexterity.experiments import penspin
 
@@ -241,6 +244,18 @@ def cmd_experiment(args: argparse.Namespace) -> None:
     print()
     print(format_results(results))
     print(f"\n-> {out / 'summary.json'}, {out / (args.name + '.png')}")
+
+
+def _print_experiment_cost(args: argparse.Namespace, overrides: dict) -> None:
+    import os
+
+    from dexterity.experiments.cost import experiment_costs, format_costs, simulation_rate, training_rate
+
+    costs = experiment_costs(
+        args.name, args.budget, args.seeds, args.rl_budget, args.preset, overrides, args.episode_steps
+    )
+    rates = {c.env_id: simulation_rate(c.env_id) for c in costs if c.kind == "plan"}
+    print(format_costs(costs, os.cpu_count() or 1, rates, training_rate()))
 
 
 # ---------------------------------------------------------------------------- parser
@@ -309,6 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per HER agent (default 10)")
     p.add_argument("--demos", nargs="+", help="PenSpin restart demonstrations (default: the experiment's TOPDM runs)")
     p.add_argument("--td3-set", action="append", default=[], metavar="KEY=VALUE", help="override a TD3 setting")
+    p.add_argument("--estimate", action="store_true", help="print every run's steps and the hours here; run nothing")
     p.add_argument("--threads", type=int, default=1, help="CPUs per run (default 1)")
     _add_ray_option(p)
     p.add_argument("--no-progress", action="store_true")
