@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 TORCH_PIN := torch==2.13.0
 export MUJOCO_GL ?= egl
 
-.PHONY: install demo test test-slow bench lint clean
+.PHONY: install demo test test-slow bench lint clean paper
 
 $(VENV)/.installed: pyproject.toml scripts/install-system-deps.sh
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -26,6 +26,28 @@ test: install
 
 test-slow: install
 	$(PY) -m pytest -q -m slow
+
+# The paper's experiments at the budgets results/ was made with, each resumable (the same command
+# finishes an interrupted run). `dexterity experiment NAME ... --estimate` prints what each costs;
+# BUDGET=1 RL_BUDGET=1 PENSPIN_BUDGET=1 is the paper's own (PenSpin's planners cost 80x the others').
+BUDGET ?= 0.003
+RL_BUDGET ?= 0.002
+PENSPIN_BUDGET ?= 0.0005
+SEEDS ?= 3
+SHARED ?= ../shared
+EXPERIMENT = $(VENV)/bin/dexterity experiment
+FIGURES = --budget $(BUDGET) --runs results/paper-episodes
+# --ray goes last: it takes an optional address
+EACH = --seeds $(SEEDS) --ray
+
+paper: install
+	$(EXPERIMENT) gym-tasks $(FIGURES) --rl-budget $(RL_BUDGET) --out results/gym-tasks $(EACH)
+	$(EXPERIMENT) two-hand-tasks $(FIGURES) --rl-budget $(RL_BUDGET) --out results/two-hand-tasks $(EACH)
+	$(EXPERIMENT) ablation $(FIGURES) --out results/ablation $(EACH)
+	$(EXPERIMENT) humanoid $(FIGURES) --out results/humanoid-figure $(EACH)
+	$(EXPERIMENT) penspin --budget $(PENSPIN_BUDGET) --rl-budget $(RL_BUDGET) --out results/penspin-figure $(EACH)
+	$(EXPERIMENT) action-coupling --rl-budget $(RL_BUDGET) --demos $(SHARED)/data/scdm/penspin_demos \
+		--out results/action-coupling $(EACH)
 
 bench: install
 	$(VENV)/bin/dexterity bench
