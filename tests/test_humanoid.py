@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import dexterity  # noqa: F401
 from dexterity.data.replay import replay
@@ -74,3 +75,30 @@ def test_a_fallen_humanoid_is_terminal():
     assert not env.is_terminal()
     env.data.qpos[2] = 0.5
     assert env.is_terminal()
+
+
+@pytest.mark.render
+def test_rendering_shows_the_planning_state_from_a_camera_that_follows_the_body():
+    import mujoco
+
+    from dexterity.sim.state import Snapshot, state_slices
+
+    env = HumanoidPlanningEnv(render_mode="rgb_array", width=96, height=72)
+    env.reset(seed=0)
+    first = env.render()
+    for _ in range(10):
+        env.step(np.full(env.action_space.shape, 0.5))
+    # frames come from the state the planner sets, not from Gymnasium's own (stale) data
+    assert np.abs(first.astype(int) - env.render()).mean() > 1.0
+    track = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, "track")
+    assert env._gym.mujoco_renderer.camera_id == track
+    snapshot = env.get_state()
+    env.set_state(snapshot)  # positions recomputed from the state, as for the moved one
+    before = env.data.cam_xpos[track].copy()
+    moved = snapshot.state.copy()
+    moved[state_slices(env.model)["qpos"].start] += 3.0  # the root 3 m along x
+    env.set_state(Snapshot(moved, snapshot.goal, snapshot.step))
+    assert env.data.cam_xpos[track] - before == pytest.approx([3.0, 0.0, 0.0], abs=1e-9)
+    env.close()
+    with pytest.raises(ValueError, match="no camera 'side'"):
+        HumanoidPlanningEnv(render_mode="rgb_array", camera="side")

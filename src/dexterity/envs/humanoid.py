@@ -84,11 +84,28 @@ class HumanoidPlanningEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 67}
 
-    def __init__(self, render_mode: str | None = None, width: int = 640, height: int = 480) -> None:
+    def __init__(
+        self, render_mode: str | None = None, width: int = 640, height: int = 480, camera: str | None = None
+    ) -> None:
+        """``camera``: a camera of the model by name, ``"free"`` for Gymnasium's fixed default view, or
+        None for the model's ``"track"`` camera, which follows the centre of mass (a walking
+        humanoid leaves the fixed view within a few hundred steps)."""
         self._gym = gym.make(HUMANOID_ID, render_mode=render_mode, width=width, height=height).unwrapped
         self.task = HumanoidTask(self._gym)
         # the Gymnasium env runs on the planning model, so its observations and rendering follow it
         self._gym.model, self._gym.data = self.task.model, mujoco.MjData(self.task.model)
+        if render_mode is not None:  # its renderer was built on the model and data just replaced
+            from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
+
+            old = self._gym.mujoco_renderer
+            camera = "track" if camera is None else camera
+            named = None if camera == "free" else camera
+            if named is not None and mujoco.mj_name2id(self.task.model, mujoco.mjtObj.mjOBJ_CAMERA, named) < 0:
+                raise ValueError(f"Humanoid-v5 has no camera {camera!r}; it has 'track', or 'free' for the fixed view")
+            self._gym.mujoco_renderer = MujocoRenderer(
+                self.task.model, self._gym.data, old.default_cam_config, width, height, camera_name=named
+            )
+            old.close()
         self.model, self.render_mode = self.task.model, render_mode
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.model.nu,), dtype=np.float32)
         self.observation_space = self._gym.observation_space
