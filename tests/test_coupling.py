@@ -57,11 +57,13 @@ def test_beta_outside_zero_one_is_refused(beta):
         couple_sequence(np.zeros((1, 2, 2)), np.zeros((1, 2)), np.array([True]), beta)
 
 
-def test_the_planner_couples_exactly_the_rows_whose_previous_action_is_not_all_zero():
+def test_the_planner_couples_exactly_the_rows_flagged_as_having_a_previous_action():
     from dexterity.planning.planner import couple as planner_couple
 
-    means = np.array([[[1.0, 1.0]], [[1.0, 1.0]]])
-    previous = np.array([[0.0, 0.5], [0.0, 0.0]])  # the second row was forgotten, or is the episode's start
-    actions = planner_couple(means, previous, 0.7)
+    means = np.array([[[1.0, 1.0]], [[1.0, 1.0]], [[1.0, 1.0]]])
+    previous = np.array([[0.0, 0.5], [0.0, 0.0], [0.0, 0.0]])
+    # the second row executed an all-zero action and is coupled to it; the third was forgotten
+    actions = planner_couple(means, previous, np.array([True, True, False]), 0.7)
     np.testing.assert_allclose(actions[0, 0], [0.7, 0.7 + 0.15], rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(actions[1, 0], [1.0, 1.0])
+    np.testing.assert_allclose(actions[1, 0], [0.7, 0.7], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(actions[2, 0], [1.0, 1.0])

@@ -19,12 +19,13 @@ EPISODE = 15
 def test_coupling_arithmetic():
     means = np.array([[[1.0], [0.0], [-1.0]], [[1.0], [0.0], [-1.0]]])
     previous = np.array([[0.5], [0.0]])
-    actions = couple(means, previous, beta=0.7)
+    has_previous = np.array([True, False])
+    actions = couple(means, previous, has_previous, beta=0.7)
     first = 0.7 * 1.0 + 0.3 * 0.5
     np.testing.assert_allclose(actions[0, :, 0], [first, 0.3 * first, -0.7 + 0.3 * 0.3 * first])
     # a row without a previous action starts uncoupled
     np.testing.assert_allclose(actions[1, :, 0], [1.0, 0.3, -0.7 + 0.09])
-    np.testing.assert_array_equal(couple(means, previous, beta=1.0), means)
+    np.testing.assert_array_equal(couple(means, previous, has_previous, beta=1.0), means)
 
 
 def test_score_weights_success_bonus_and_divergence():
@@ -98,7 +99,7 @@ def test_carry_over_warm_starts_from_the_shifted_best():
         planner.plan(snapshot, 0)
         best = planner.previous_best.copy()
         populations = planner._initial_populations()
-    assert [len(z) for z, _ in populations] == [config.population]  # every row carried (carry_frac 1)
+    assert [len(z) for z, _, _ in populations] == [config.population]  # every row carried (carry_frac 1)
     means = populations[0][0]
     # the first tau-1 steps come from best[1:], sparsely perturbed: about 70% of entries exact
     unchanged = np.isclose(means[:, :-1], np.clip(best[1:], -1, 1))
@@ -126,3 +127,26 @@ def test_horizon_longer_than_episode_is_refused():
     task = PointMassTask()
     with RolloutEngine(task, chunk=4, nthread=1) as engine, pytest.raises(ValueError, match="longer than the episode"):
         Planner(preset("paper"), engine, 10, np.random.default_rng(0))
+
+
+def test_the_planner_starts_uncoupled_and_couples_to_the_executed_action_from_then_on():
+    task = PointMassTask()
+    data = mujoco.MjData(task.model)
+    mujoco.mj_forward(task.model, data)
+    snapshot = Snapshot(read_state(task.model, data), GOAL, 0)
+    config = preset("paper", horizon=3, iterations=1, population=20, schedule="constant", carry_over=False)
+    flags = []
+    with RolloutEngine(task, chunk=32, nthread=1) as engine:
+        planner = Planner(config, engine, 10, np.random.default_rng(0))
+        evaluate = planner._evaluate
+
+        def recording(snap, z, previous, has_previous):
+            flags.append(has_previous.copy())
+            return evaluate(snap, z, previous, has_previous)
+
+        planner._evaluate = recording
+        planner.plan(snapshot, 0)
+        planner.previous_action[:] = 0.0  # an executed action of exactly zero is still one
+        planner.plan(snapshot, 1)
+    assert [f.tolist() for f in flags] == [[False] * 20, [True] * 20]
+    assert planner.state_dict()["has_previous_action"] is True

@@ -30,14 +30,14 @@ class PlanStats:
     rollout_seconds: float  # of which inside the rollout engine (the rest is planner overhead)
 
 
-def couple(means: np.ndarray, previous: np.ndarray, beta: float) -> np.ndarray:
+def couple(means: np.ndarray, previous: np.ndarray, has_previous: np.ndarray, beta: float) -> np.ndarray:
     """Coupled actions ``a_s = beta mu_s + (1 - beta) a_{s-1}`` for ``means (N, tau, nu)``.
 
-    ``previous (N, nu)`` is each row's action before the sequence. The planner zeroes it where a
-    row has none (the episode's start, or forgotten), so exactly the rows with a nonzero previous
-    action are coupled to it; the others start uncoupled, ``a_0 = mu_0`` (:mod:`dexterity.coupling`).
+    ``previous (N, nu)`` is each row's action before the sequence; rows whose ``has_previous`` is
+    false (the episode's start, or the action forgotten) start uncoupled, ``a_0 = mu_0``
+    (:mod:`dexterity.coupling`).
     """
-    return couple_sequence(means, previous, np.any(previous != 0.0, axis=-1), beta)
+    return couple_sequence(means, previous, has_previous, beta)
 
 
 def step_weights(horizon: int, tau_scaler: float) -> np.ndarray:
@@ -89,6 +89,7 @@ class Planner:
         self.previous_best: np.ndarray | None = None  # (knots, nu) decision variables of the last plan's best
         self.previous_elites: np.ndarray | None = None  # (keep_elites, knots, nu) of the last plan's final population
         self.previous_action = np.zeros(self.nu)  # the action executed last
+        self.has_previous_action = False  # false until this episode has executed one
         self.bank = 0  # iterations saved by earlier plans (budget_bank)
 
     # ---------------------------------------------------------------- checkpointing
@@ -97,6 +98,7 @@ class Planner:
             "previous_best": None if self.previous_best is None else self.previous_best.copy(),
             "previous_elites": None if self.previous_elites is None else self.previous_elites.copy(),
             "previous_action": self.previous_action.copy(),
+            "has_previous_action": self.has_previous_action,
             "bank": self.bank,
             "rng": self.rng.bit_generator.state,
         }
@@ -106,6 +108,7 @@ class Planner:
         self.previous_best = None if best is None else np.array(best, dtype=np.float64)
         self.previous_elites = None if elites is None else np.array(elites, dtype=np.float64)
         self.previous_action = np.array(state["previous_action"], dtype=np.float64)
+        self.has_previous_action = bool(state["has_previous_action"])
         self.bank = int(state.get("bank", 0))
         self.rng.bit_generator.state = state["rng"]
 
@@ -122,6 +125,7 @@ class Planner:
             action, best_z, best_scores = self._mppi(snapshot, iterations)
         self.previous_best = best_z
         self.previous_action = action
+        self.has_previous_action = True
         stats = PlanStats(
             best_scores=best_scores,
             iterations=len(best_scores),
@@ -131,10 +135,10 @@ class Planner:
         )
         return action, stats
 
-    def _evaluate(self, snapshot: Snapshot, z: np.ndarray, previous: np.ndarray):
+    def _evaluate(self, snapshot: Snapshot, z: np.ndarray, previous: np.ndarray, has_previous: np.ndarray):
         # a cubic spline can overshoot its knots: actions stay in [-1, 1] like every other plan's
         means = z if self._expand is None else np.clip(np.einsum("hk,nku->nhu", self._expand, z), -1.0, 1.0)
-        actions = couple(means, previous, self.config.beta)
+        actions = couple(means, previous, has_previous, self.config.beta)
         start = time.perf_counter()
         result = self.engine.rollout(snapshot, actions)
         self._rollout_seconds += time.perf_counter() - start
@@ -169,8 +173,8 @@ class Planner:
             noise[wide] = c.sigma_init * self._noise((int(wide.sum()), *z.shape[1:]))
         return np.clip(z + noise, -1.0, 1.0)
 
-    def _initial_populations(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """``(z, previous action)`` of the carried population (if any) and the fresh one."""
+    def _initial_populations(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """``(z, previous action, has previous action)`` of the carried population (if any) and the fresh one."""
         c = self.config
         z = np.clip(c.sigma_init * self._noise((c.population, self.knots, self.nu)), -1.0, 1.0)
         carried = 0
@@ -179,9 +183,12 @@ class Planner:
             if carried:
                 z[:carried] = self._carried(z[:carried])
         previous = np.broadcast_to(self.previous_action, (c.population, self.nu)).copy()
+        has_previous = np.full(c.population, self.has_previous_action)
         if c.forget_frac > 0:
-            previous[self.rng.random(c.population) < c.forget_frac] = 0.0
-        return [(z[rows], previous[rows]) for rows in (slice(0, carried), slice(carried, None)) if len(z[rows])]
+            forgotten = self.rng.random(c.population) < c.forget_frac
+            previous[forgotten], has_previous[forgotten] = 0.0, False
+        parts = (slice(0, carried), slice(carried, None))
+        return [(z[rows], previous[rows], has_previous[rows]) for rows in parts if len(z[rows])]
 
     def _carried(self, fresh: np.ndarray) -> np.ndarray:
         """Rows warm-started from the last plan shifted by one step; knots past its horizon stay fresh.
@@ -202,13 +209,13 @@ class Planner:
     def _topdm(self, snapshot: Snapshot, iterations: int):
         c = self.config
         populations = self._initial_populations()
-        initial_sizes = [len(z) for z, _ in populations]
+        initial_sizes = [len(z) for z, _, _ in populations]
         n_elites = [round(c.elite_frac * size) for size in initial_sizes]
         extra = min(self.bank, iterations) if c.budget_bank else 0
         best_score, best_row, history, stale = -np.inf, None, [], 0
         while True:
-            z, previous = (np.concatenate(parts) for parts in zip(*populations))
-            actions, row_scores, success = self._evaluate(snapshot, z, previous)
+            z, previous, has_previous = (np.concatenate(parts) for parts in zip(*populations))
+            actions, row_scores, success = self._evaluate(snapshot, z, previous, has_previous)
             top = int(np.argmax(row_scores))
             stale += 1
             if row_scores[top] > best_score:
@@ -222,14 +229,14 @@ class Planner:
             if done >= iterations + (extra if stale == 0 else 0):  # the bank extends only a plan still improving
                 break
             offset, refilled = 0, []
-            for (part_z, part_previous), initial, n_elite in zip(populations, initial_sizes, n_elites):
+            for (part_z, part_previous, part_has), initial, n_elite in zip(populations, initial_sizes, n_elites):
                 part_scores = row_scores[offset : offset + len(part_z)]
                 offset += len(part_z)
                 elites = np.argsort(-part_scores, kind="stable")[:n_elite]
                 copies = np.resize(elites, c.population_at(initial, done))
-                new_z, new_previous = part_z[copies], part_previous[copies]
+                new_z = part_z[copies]
                 new_z[n_elite:] = self._perturb(new_z[n_elite:], done)
-                refilled.append((new_z, new_previous))
+                refilled.append((new_z, part_previous[copies], part_has[copies]))
             populations = refilled
         if best_row is None:
             raise RuntimeError("every rollout diverged: the simulation is unstable from this state")
@@ -242,10 +249,10 @@ class Planner:
 
     def _mppi(self, snapshot: Snapshot, iterations: int):
         c = self.config
-        z, previous = (np.concatenate(parts) for parts in zip(*self._initial_populations()))
+        z, previous, has_previous = (np.concatenate(parts) for parts in zip(*self._initial_populations()))
         best_score, history, mean = -np.inf, np.empty(iterations), z[0]
         for it in range(iterations):
-            _, row_scores, _ = self._evaluate(snapshot, z, previous)
+            _, row_scores, _ = self._evaluate(snapshot, z, previous, has_previous)
             best_score = max(best_score, float(np.max(row_scores)))
             history[it] = best_score
             finite = np.isfinite(row_scores)
@@ -255,5 +262,5 @@ class Planner:
             mean = np.tensordot(weights / weights.sum(), z, axes=1)
             if it < iterations - 1:
                 z = self._perturb(np.broadcast_to(mean, z.shape))
-        action = couple(mean[None], self.previous_action[None], c.beta)[0, 0]
+        action = couple(mean[None], self.previous_action[None], np.array([self.has_previous_action]), c.beta)[0, 0]
         return action, mean, history

@@ -190,6 +190,7 @@ def resume_run(path: Path, fresh: Demonstration, planner: Planner) -> Demonstrat
         planner.load_state_dict(
             {
                 "previous_action": meta["previous_action"],
+                "has_previous_action": True,  # a checkpoint is written after an executed action
                 "previous_best": best,
                 "previous_elites": elites,
                 "bank": meta.get("bank", 0),
