@@ -1,0 +1,63 @@
+"""When episodes reach their goal: the step the object arrives near it, and the step it first succeeds.
+
+    .venv/bin/python scripts/phase_timing.py ../shared/data/scdm/prerun/EggHandOver-v0 \\
+        'results/frontier/EggHandOver-v0_icem@0.5M_seed*.npz'
+
+Each argument is a group (a folder, a file or a quoted glob) of our demonstrations or the
+authors' published trajectories. For each group: how many episodes arrive (every object within
+5 cm of its goal position) and succeed, and the median and quartiles of the arrival step, the
+first-success step and the steps between them. Comparing a planner's groups against the
+authors' says which phase of the task a smaller budget fails in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import sys
+
+import numpy as np
+
+from dexterity.data.convert import convert_scdm
+from dexterity.data.demonstration import expand_paths, load_demonstration
+from dexterity.experiments.frontier import phase_costs
+
+
+def _read(path):
+    try:
+        return load_demonstration(path)
+    except Exception:  # not one of ours: the authors' converted or raw format
+        return convert_scdm(path)
+
+
+def _quartiles(values: list[int]) -> str:
+    if not values:
+        return "-"
+    q1, q2, q3 = np.percentile(values, [25, 50, 75])
+    return f"{q2:.0f} ({q1:.0f}-{q3:.0f})"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("groups", nargs="+", help="folders, files or quoted globs, one group each")
+    args = parser.parse_args(argv)
+    print(f"{'group':60s} {'episodes':>8s} {'arrive':>6s} {'succeed':>7s}  arrival step  first success  between")
+    for group in args.groups:
+        paths = expand_paths(sorted(glob.glob(group)) or [group], (".npz", ".pkl"))
+        phases = [phase_costs(_read(p)) for p in paths]
+        arrived = [p["arrived_at_step"] for p in phases if p["arrived_at_step"] is not None]
+        solved = [p["first_success_at_step"] for p in phases if p["first_success_at_step"] is not None]
+        between = [
+            p["first_success_at_step"] - p["arrived_at_step"]
+            for p in phases
+            if p["first_success_at_step"] is not None and p["arrived_at_step"] is not None
+        ]
+        print(
+            f"{group[-60:]:60s} {len(phases):8d} {len(arrived):6d} {len(solved):7d}  {_quartiles(arrived):>12s}"
+            f"  {_quartiles(solved):>13s}  {_quartiles(between):>7s}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
