@@ -100,3 +100,17 @@ def test_the_goal_is_the_authors_rate_within_ten_points_and_four_fifths_of_their
     point = Point(env_id, "icem", 0.5e6, list(range(10)), [True] * solved + [False] * (10 - solved),
                   [mean_return] * 10, [1] * 10, [1.0] * 10)  # fmt: skip
     assert point.meets_goal() is expected
+
+
+def test_phase_timing_counts_the_authors_egg_hand_overs_as_the_data_readme_does(scdm_data, capsys):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "phase_timing.py"
+    spec = importlib.util.spec_from_file_location("phase_timing", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.main([str(scdm_data / "prerun" / "EggHandOver-v0")]) == 0
+    row = capsys.readouterr().out.splitlines()[1].split()
+    # 54 files: success_1..53 and failure_1, which "does reach success at earlier steps" (data README)
+    assert row[1:4] == ["54", "54", "54"]
