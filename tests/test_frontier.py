@@ -114,3 +114,8 @@ def test_phase_timing_counts_the_authors_egg_hand_overs_as_the_data_readme_does(
     row = capsys.readouterr().out.splitlines()[1].split()
     # 54 files: success_1..53 and failure_1, which "does reach success at earlier steps" (data README)
     assert row[1:4] == ["54", "54", "54"]
+
+
+def test_summarising_a_folder_without_finished_runs_says_so(tmp_path):
+    with pytest.raises(ValueError, match="no finished run"):
+        run_frontier(tmp_path, tasks=["EggHandOver-v0"], methods=["quick"], budgets=[1e5], seeds=[0], plan=False)

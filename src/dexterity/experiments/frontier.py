@@ -76,6 +76,7 @@ class Point:
 
 GOAL_RATE_GAP = 0.10
 GOAL_RETURN_SHARE = 0.8
+GOAL_SIM_STEPS = 2e6  # per 50-step episode: 1/20 of the authors'
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
@@ -148,6 +149,8 @@ def run_frontier(
         finished = [(item, _finished(item[0], out)) for item in planned]
         planned = [item for item, demo in finished if demo is not None]
         demos = [demo for _, demo in finished if demo is not None]
+        if not demos:
+            raise ValueError(f"no finished run of these tasks, methods, budgets and seeds in {out}")
     points = summarise_points(demos, [(method, budget) for _, method, budget in planned])
     write_summary(out, points)
     plot_frontier(points, out / "frontier.png")
@@ -316,6 +319,16 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
         for ax in (success_ax, return_ax):
             ax.set_xscale("log")
             ax.spines[["top", "right"]].set_visible(False)
+        if reference is not None:  # the planning goal: their rate within 10 points, 80% of their return, <= 2M
+            low = min(success_ax.get_xlim()[0], GOAL_SIM_STEPS / 2)
+            for ax, bottom, top in (
+                (success_ax, reference.success_rate - GOAL_RATE_GAP, 1.1),
+                (return_ax, GOAL_RETURN_SHARE * reference.mean_return, 1.05 * reference.mean_return),
+            ):
+                right = ax.get_xlim()[1]
+                ax.fill_between([low, GOAL_SIM_STEPS], bottom, top, color="0.5", alpha=0.15, lw=0,
+                                label="goal (<= 2M steps)" if ax is success_ax else None)  # fmt: skip
+                ax.set_xlim(low, right)
         return_ax.set_xlabel("simulated env steps / episode")
     axes[0, 0].set_ylabel("success rate (last step)")
     axes[1, 0].set_ylabel("mean sum of rewards")
