@@ -27,6 +27,7 @@ PRESETS = (
     "quick",
     "mppi-kappa20+horizon=10+iterations=8+population=200",  # the paper's MPPI at quick's budget
     "adaptive",
+    "icem",
     "spline",
     # every sample-efficiency option on at once
     "spline+population_decay=1.3+noise_decay=0.8+horizon_noise_growth=1.0+explore_frac=0.1+patience=2+budget_bank=True",
