@@ -67,3 +67,8 @@ def test_estimate_runs_nothing(tmp_path, capsys):
 @pytest.mark.parametrize("name", ["gym-tasks", "ablation", "humanoid", "action-coupling"])
 def test_every_experiment_has_a_cost(name):
     assert all(c.steps > 0 for c in experiment_costs(name, 0.002, seeds=1))
+
+
+def test_no_seeds_is_refused():
+    with pytest.raises(ValueError, match="--seeds must be at least 1"):
+        experiment_costs("ablation", 0.01, seeds=0)

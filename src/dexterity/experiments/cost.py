@@ -52,6 +52,8 @@ def experiment_costs(
     from dexterity.experiments import penspin
     from dexterity.experiments.figures import experiment
 
+    if seeds < 1:
+        raise ValueError(f"--seeds must be at least 1, got {seeds}")
     rl_budget = budget if rl_budget is None else rl_budget
     if name in ("penspin", "action-coupling"):
         tasks, planners = (penspin.ENV_ID,), penspin.PLANNERS if name == "penspin" else ()
