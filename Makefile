@@ -31,7 +31,7 @@ test-slow: install
 # finishes an interrupted run). `dexterity experiment NAME ... --estimate` prints what each costs;
 # BUDGET=1 RL_BUDGET=1 PENSPIN_BUDGET=1 is the paper's own (PenSpin's planners cost 80x the others').
 BUDGET ?= 0.003
-RL_BUDGET ?= 0.002
+RL_BUDGET ?= 0.001
 PENSPIN_BUDGET ?= 0.0005
 SEEDS ?= 3
 SHARED ?= ../shared
