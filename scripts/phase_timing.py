@@ -19,14 +19,14 @@ import sys
 import numpy as np
 
 from dexterity.data.convert import convert_scdm
-from dexterity.data.demonstration import expand_paths, load_demonstration
+from dexterity.data.demonstration import DemonstrationError, expand_paths, load_demonstration
 from dexterity.experiments.frontier import phase_costs
 
 
 def _read(path):
     try:
         return load_demonstration(path)
-    except Exception:  # not one of ours: the authors' converted or raw format
+    except DemonstrationError:  # not one of ours: the authors' converted or raw format (as framing_strips reads)
         return convert_scdm(path)
 
 
