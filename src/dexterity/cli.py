@@ -254,7 +254,8 @@ def _print_experiment_cost(args: argparse.Namespace, overrides: dict) -> None:
     costs = experiment_costs(
         args.name, args.budget, args.seeds, args.rl_budget, args.preset, overrides, args.episode_steps
     )
-    rates = {c.env_id: simulation_rate(c.env_id) for c in costs if c.kind == "plan"}
+    planned = dict.fromkeys(c.env_id for c in costs if c.kind == "plan")  # each task measured once
+    rates = {env_id: simulation_rate(env_id) for env_id in planned}
     print(format_costs(costs, os.cpu_count() or 1, rates, training_rate()))
 
 
