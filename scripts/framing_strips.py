@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 import dexterity  # noqa: F401
-from dexterity.data.demonstration import Demonstration, DemonstrationError, expand_paths, load_demonstration
+from dexterity.data.convert import read_any_demonstration
+from dexterity.data.demonstration import Demonstration, DemonstrationError, expand_paths
 from dexterity.envs.families import FAMILIES
 from dexterity.envs.registry import TASKS
 from dexterity.video import frame_strip
@@ -30,15 +31,11 @@ STEPS = (0, 10, 25, 50)
 
 
 def read(path: Path) -> Demonstration | None:
+    """A file that is no demonstration is passed over: the strips take whatever a folder holds."""
     try:
-        return load_demonstration(path)
+        return read_any_demonstration(path)
     except DemonstrationError:
-        from dexterity.data.convert import convert_scdm
-
-        try:
-            return convert_scdm(path)  # one of the authors' published trajectories
-        except DemonstrationError:
-            return None
+        return None
 
 
 def episodes_by_family(sources: list[str]) -> dict[str, Demonstration]:

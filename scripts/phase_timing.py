@@ -18,16 +18,9 @@ import sys
 
 import numpy as np
 
-from dexterity.data.convert import convert_scdm
-from dexterity.data.demonstration import DemonstrationError, expand_paths, load_demonstration
+from dexterity.data.convert import read_any_demonstration
+from dexterity.data.demonstration import expand_paths
 from dexterity.experiments.frontier import phase_costs
-
-
-def _read(path):
-    try:
-        return load_demonstration(path)
-    except DemonstrationError:  # not one of ours: the authors' converted or raw format (as framing_strips reads)
-        return convert_scdm(path)
 
 
 def _quartiles(values: list[int]) -> str:
@@ -44,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'group':60s} {'episodes':>8s} {'arrive':>6s} {'succeed':>7s}  arrival step  first success  between")
     for group in args.groups:
         paths = expand_paths(sorted(glob.glob(group)) or [group], (".npz", ".pkl"))
-        phases = [phase_costs(_read(p)) for p in paths]
+        phases = [phase_costs(read_any_demonstration(p)) for p in paths]
         arrived = [p["arrived_at_step"] for p in phases if p["arrived_at_step"] is not None]
         solved = [p["first_success_at_step"] for p in phases if p["first_success_at_step"] is not None]
         between = [

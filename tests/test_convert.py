@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import dexterity  # noqa: F401
-from dexterity.data.convert import ScdmConversionError, convert_scdm, import_scdm
+from dexterity.data.convert import ScdmConversionError, convert_scdm, import_scdm, read_any_demonstration
 from dexterity.data.demonstration import DemonstrationError, load_arrays, load_demonstration
 from dexterity.data.scdm import ScdmFormatError, read_scdm_trajectory
 from dexterity.sim.state import Snapshot, state_slices
@@ -273,3 +273,16 @@ def test_import_names_a_missing_path_and_an_empty_folder(tmp_path):
     ):
         import_scdm([tmp_path / "empty"], tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_read_any_demonstration_takes_ours_and_theirs_and_names_both_reasons(scdm_data, tmp_path):
+    published = scdm_data / "prerun" / "EggHandOver-v0" / "success_1.npz"
+    converted = import_scdm([published], tmp_path)[0]
+    ours = read_any_demonstration(converted)  # our format, as stored
+    theirs = read_any_demonstration(published)  # the authors' format, converted on reading
+    _assert_same_demonstration(ours, theirs)
+    assert theirs.config["source"] == "scdm" and len(theirs.actions) == len(np.load(published)["actions"])
+    neither = tmp_path / "neither.npz"
+    neither.write_bytes(b"not a zip archive")
+    with pytest.raises(DemonstrationError, match="neither our demonstration .* nor a published trajectory"):
+        read_any_demonstration(neither)

@@ -42,7 +42,13 @@ from pathlib import Path, PurePosixPath
 import mujoco
 import numpy as np
 
-from dexterity.data.demonstration import Demonstration, all_objects_success, expand_paths
+from dexterity.data.demonstration import (
+    Demonstration,
+    DemonstrationError,
+    all_objects_success,
+    expand_paths,
+    load_demonstration,
+)
 from dexterity.data.scdm import SUFFIXES, ScdmFormatError, read_scdm_record, record_kind
 from dexterity.envs.registry import TASKS, task_spec
 from dexterity.envs.task import Task
@@ -254,6 +260,22 @@ def convert_scdm(path: str | os.PathLike, env_id: str | None = None) -> Demonstr
         if env_id not in TASKS:
             raise _fail(path, f"unknown environment id {env_id!r}; run `dexterity envs` to list them")
     return convert_record(record, env_id, path, _original_path(path, record, env_id))
+
+
+def read_any_demonstration(path: str | os.PathLike) -> Demonstration:
+    """One of our demonstrations as stored, else one of the authors' published files converted.
+
+    For tools that take both (timing, pictures): the error of a file that is neither names both reasons.
+    """
+    try:
+        return load_demonstration(path)
+    except DemonstrationError as ours:
+        try:
+            return convert_scdm(path)
+        except DemonstrationError as theirs:
+            raise DemonstrationError(
+                f"{os.fspath(path)}: neither our demonstration ({ours}) nor a published trajectory ({theirs})"
+            ) from None
 
 
 def import_scdm(paths: list[Path], out_dir: Path, env_id: str | None = None) -> list[Path]:
