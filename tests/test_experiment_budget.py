@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from dexterity.experiments.budget import PLANNERS, method_config, rl_steps
+from dexterity.experiments.budget import PLANNERS, method_config, rl_steps, td3_config
 
 # Appendix A, by hand: (tau, N_i, N_t) per task
 PAPER_SETTINGS = {
@@ -62,6 +62,28 @@ def test_another_preset_gets_the_same_number_of_steps():
 
 def test_training_steps_are_the_fraction_of_ten_million():
     assert rl_steps(1.0) == 10_000_000 and rl_steps(0.001) == 10_000
+
+
+@pytest.mark.parametrize("name", ["paper", "paper-no-coupling", "td3-only"])
+def test_td3_at_budget_one_is_the_papers_run(name):
+    pytest.importorskip("torch")
+    from dexterity.rl import td3_preset
+
+    assert td3_config(name, 1.0) == td3_preset(name)
+    assert td3_config(name, 1.0).learning_starts == 25_000 and td3_config(name, 1.0).total_steps == 10_000_000
+
+
+def test_a_short_td3_run_keeps_the_papers_schedule_in_proportion():
+    pytest.importorskip("torch")
+    short = td3_config("paper", 0.001)
+    # 10,000 steps; 25 warm-up steps by the fraction, raised to one batch of 256 so updates can start
+    assert (short.total_steps, short.learning_starts, short.batch_size) == (10_000, 256, 256)
+    # the paper's restart probabilities end 10M / 15 segments later at 0.999996^666,667 = 0.0695 of
+    # their start; the short run's 666 segments must end there too
+    assert short.decay ** (10_000 // 15) == pytest.approx(0.999996 ** (10_000_000 // 15), rel=1e-2)
+    assert 0.0690 < short.decay ** (10_000 / 15) < 0.0700
+    assert short.eval_every == 1_000  # ten evaluations, not two
+    assert (short.beta, short.p_demo, short.p_reset, short.hidden_sizes) == (0.7, 0.7, 0.2, (256, 256))
 
 
 @pytest.mark.parametrize("fraction", [0.0, -0.5, 1.5])

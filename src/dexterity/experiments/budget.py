@@ -3,17 +3,21 @@
 ``--budget F`` scales what each method spends: a planner's simulated environment steps per
 episode (by its population, keeping the horizon and the iteration schedule the paper chose, and
 by the schedule's N_i once the population is at its smallest), an RL method's environment steps
-of training. At ``F = 1`` every method gets exactly the paper's
+of training, with TD3's schedule compressed to its shorter run. At ``F = 1`` every method gets exactly the paper's
 settings (Appendix A; tested).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from dexterity.planning.config import PlannerConfig, preset, scaled_to_budget
 from dexterity.planning.runner import paper_episode_steps
 from dexterity.planning.runs import Run
+
+if TYPE_CHECKING:  # dexterity.rl needs the rl extra (torch); planning experiments do not
+    from dexterity.rl.config import TD3DemoConfig
 
 PAPER_RL_STEPS = 10_000_000
 """TD3 on PenSpin (Appendix A) and the Humanoid RL baselines ("evaluated after 10 million steps").
@@ -109,3 +113,32 @@ def rl_steps(fraction: float, paper_steps: int = PAPER_RL_STEPS) -> int:
     if not 0 < fraction <= 1:
         raise ValueError(f"--budget is a fraction of the paper's budget in (0, 1], got {fraction}")
     return max(int(round(fraction * paper_steps)), 1)
+
+
+MIN_EVALUATIONS = 10
+"""A shortened TD3 run is evaluated at least this often, so its curve has a shape."""
+
+
+def td3_config(preset_name: str, fraction: float, overrides: dict[str, object] | None = None) -> TD3DemoConfig:
+    """TD3 preset ``preset_name`` (with ``overrides``) for a run of ``fraction`` of the paper's 10M steps.
+
+    Cutting only the step count would not run the paper's method shorter: at 10,000 steps its
+    25,000 warm-up steps leave no gradient update at all, and its restart decay (0.999996 per
+    segment, to about a tenth of p_demo over 10M steps) would hardly start. So the warm-up
+    shrinks with the run (to at least one batch), the decay per segment is raised to the power
+    1/F (the restart probabilities end where the paper's do), and evaluations are spaced so the
+    curve has at least :data:`MIN_EVALUATIONS` points. At ``F = 1`` it is the preset itself.
+    """
+    from dexterity.rl import td3_preset
+
+    config = td3_preset(preset_name, **(overrides or {}))
+    steps = rl_steps(fraction)
+    if steps == config.total_steps:
+        return config
+    shrink = steps / config.total_steps  # F, unless the overrides changed the run's length
+    return config.with_overrides(
+        total_steps=steps,
+        learning_starts=max(config.batch_size, round(shrink * config.learning_starts)),
+        decay=config.decay ** (1.0 / shrink),
+        eval_every=min(config.eval_every, max(steps // MIN_EVALUATIONS, 1)),
+    )

@@ -1,7 +1,8 @@
 """PenSpin (Figure 5) and the action-coupling ablation (Appendix B), at a fraction of the budget.
 
 Figure 5: TOPDM and MPPI plan 250-step episodes (their return is a level, one per seed); TD3 and
-TD3 + demonstration restarts learn from ``fraction x 10M`` steps, the restarts drawn from the
+TD3 + demonstration restarts learn from ``fraction x 10M`` steps (their warm-up, restart decay and
+evaluation spacing compressed alike: :func:`~dexterity.experiments.budget.td3_config`), the restarts drawn from the
 TOPDM episodes this experiment planned (or any demonstrations given). Curves are the median over
 seeds with a min-max band, as the paper draws them. Appendix B: TD3 + restarts with beta 0.7
 against 1.0, every run drawn. Planned episodes resume from their files and training runs from
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from dexterity.cluster import map_runs
-from dexterity.experiments.budget import planner_runs, rl_steps
+from dexterity.experiments.budget import planner_runs, rl_steps, td3_config
 from dexterity.files import atomic_write_bytes, atomic_write_json
 from dexterity.planning.runs import plan_runs
 from dexterity.provenance import library_versions, machine
@@ -30,18 +31,18 @@ APPENDIX_B_LEARNERS = {"beta 0.7": "paper", "beta 1.0": "paper-no-coupling"}
 PLANNERS = ("TOPDM", "MPPI")
 
 
-def _train_job(preset_name: str, overrides: dict, demos: list[str], seed: int, out_dir: str, steps: int, threads: int):
+def _train_job(
+    preset_name: str, overrides: dict, demos: list[str], seed: int, out_dir: str, fraction: float, threads: int
+):
     """One training run (resumed from its checkpoint if it has one); its evaluation curve."""
-    from dexterity.rl import td3_preset, train
+    from dexterity.rl import train
 
-    config = td3_preset(preset_name, **overrides)
-    result = train(
-        ENV_ID, config, demos if config.uses_demonstrations else [], seed, out_dir, steps, torch_threads=threads
-    )
+    config = td3_config(preset_name, fraction, overrides)
+    result = train(ENV_ID, config, demos if config.uses_demonstrations else [], seed, out_dir, torch_threads=threads)
     return [dataclasses.asdict(record) for record in result.curve]
 
 
-def _train_all(learners: dict[str, str], out: Path, seeds: int, steps: int, demos, overrides, ray, threads):
+def _train_all(learners: dict[str, str], out: Path, seeds: int, fraction: float, demos, overrides, ray, threads):
     jobs = [
         {
             "preset_name": preset_name,
@@ -49,7 +50,7 @@ def _train_all(learners: dict[str, str], out: Path, seeds: int, steps: int, demo
             "demos": [str(d) for d in demos],
             "seed": seed,
             "out_dir": str(out / "td3" / preset_name / f"seed{seed}"),
-            "steps": steps,
+            "fraction": fraction,
             "threads": max(threads, 1),
         }
         for preset_name in learners.values()
@@ -88,7 +89,7 @@ def run_penspin(
     if demos is None:
         demos = [run.path(out / "episodes") for method, run in runs if method == "TOPDM"]
     rl_budget = budget if rl_budget is None else rl_budget
-    learners = _train_all(FIGURE_5_LEARNERS, out, seeds, rl_steps(rl_budget), demos, td3_overrides or {}, ray, threads)
+    learners = _train_all(FIGURE_5_LEARNERS, out, seeds, rl_budget, demos, td3_overrides or {}, ray, threads)
     planner_steps = {m: [int(sum(d.plan_sim_steps)) for (mm, _), d in zip(runs, planned) if mm == m] for m in PLANNERS}
     extra = {
         "planner_returns": planners,
@@ -112,8 +113,7 @@ def run_action_coupling(
     if not demos:
         raise ValueError("the action-coupling experiment restarts from demonstrations: give --demos")
     out = Path(out)
-    steps = rl_steps(budget)
-    learners = _train_all(APPENDIX_B_LEARNERS, out, seeds, steps, demos, td3_overrides or {}, ray, threads)
+    learners = _train_all(APPENDIX_B_LEARNERS, out, seeds, budget, demos, td3_overrides or {}, ray, threads)
     return _write(out, "action-coupling", "Appendix B", budget, demos, learners, {}, {})
 
 
