@@ -119,6 +119,48 @@ def test_noise_scale_anneals_over_iterations_and_grows_along_the_horizon(setting
             assert noise[:, knot].std() == pytest.approx(expected_scale(iteration, knot), rel=0.03)
 
 
+def test_elite_noise_follows_the_elites_spread_between_its_floor_and_sigma_n():
+    p = planner(ScriptedEngine(), sigma_noise=0.2, noise_frac=1.0, elite_noise_floor=0.1)
+    # knot 0: the elites agree (floor, 0.1 x 0.2); knot 1: spread 0.05; knots 2, 3: wider than sigma_n
+    spread = np.array([[0.0] * NU, [0.05] * NU, [0.2] * NU, [0.9] * NU])
+    noise = p._perturb(np.zeros((40_000, 4, NU)), spread=spread)
+    for knot, expected in enumerate((0.02, 0.05, 0.2, 0.2)):
+        assert noise[:, knot].std() == pytest.approx(expected, rel=0.03)
+
+
+def test_elite_noise_reads_the_spread_of_each_iterations_elites():
+    rolled = []
+
+    def reward(call, actions):
+        rolled.append(actions.copy())
+        return -np.abs(actions - 0.3).sum(axis=(1, 2))
+
+    p = planner(ScriptedEngine(reward=reward), iterations=2, beta=1.0, noise_frac=1.0, elite_noise_floor=0.5)
+    spreads = []
+    perturb = p._perturb
+
+    def recording(z, iteration=0, knots=slice(None), spread=None):
+        spreads.append(spread)
+        return perturb(z, iteration, knots, spread)
+
+    p._perturb = recording
+    p.plan(SNAPSHOT, 0)
+    # uncoupled (beta 1), the first iteration's actions are its sequences: its 4 best rows (elite
+    # fraction 0.1 of 40) are the elites whose spread the one refill reads
+    first = rolled[0]
+    elites = first[np.argsort(np.abs(first - 0.3).sum(axis=(1, 2)))[:4]]
+    (spread,) = spreads
+    np.testing.assert_allclose(spread, elites.std(axis=0))
+
+
+def test_elite_noise_with_floor_one_plans_exactly_as_fixed_noise():
+    small = {"horizon": 5, "iterations": 4, "population": 60, "schedule": "constant", "keep_elites": 3}
+    fixed = closed_loop(preset("paper", **small), 0)
+    floored = closed_loop(preset("paper", elite_noise_floor=1.0, **small), 0)
+    np.testing.assert_array_equal(fixed[2], floored[2])
+    assert not np.array_equal(fixed[2], closed_loop(preset("paper", elite_noise_floor=0.1, **small), 0)[2])
+
+
 def test_explore_fraction_draws_wide_samples():
     p = planner(ScriptedEngine(), sigma_noise=0.01, sigma_init=0.2, noise_frac=1.0, explore_frac=0.25)
     noise = p._perturb(np.zeros((20_000, 4, NU)))
@@ -164,6 +206,7 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"noise_exponent": -1.0}, "noise_exponent"),
         ({"population_decay": 0.5}, "population_decay must be at least 1"),
         ({"noise_decay": 0.0}, "noise_decay"),
+        ({"elite_noise_floor": 1.5}, "elite_noise_floor must lie in"),
         ({"explore_frac": 1.5}, "explore_frac"),
         ({"budget_bank": True}, "budget_bank needs patience"),
         ({"keep_elites": 3, "carry_over": False}, "needs carry_over"),

@@ -67,6 +67,11 @@ class PlannerConfig:
     (iCEM's shift-elites; with few iterations per step the search continues across steps)."""
     noise_decay: float = 1.0
     """sigma_n is multiplied by this after every iteration of a plan (annealing, DIAL-MPC)."""
+    elite_noise_floor: float = 0.0
+    """0: sigma_n is fixed (the paper). Above 0, a plan's perturbations follow its elites' spread,
+    per knot and action dimension, as CEM's fitted standard deviation does, between this fraction
+    of sigma_n and sigma_n: where the elites agree the search turns fine (the precise pose after
+    the object arrives), where they disagree it stays wide."""
     horizon_noise_growth: float = 0.0
     """sigma_n grows linearly along the horizon to (1 + this) times at its end (DIAL-MPC)."""
     explore_frac: float = 0.0
@@ -136,6 +141,8 @@ class PlannerConfig:
             problems.append(f"population_decay must be at least 1 (populations shrink), got {self.population_decay}")
         if not 0.0 < self.noise_decay <= 1.0:
             problems.append(f"noise_decay must lie in (0, 1], got {self.noise_decay}")
+        if not 0.0 <= self.elite_noise_floor <= 1.0:
+            problems.append(f"elite_noise_floor must lie in [0, 1] (of sigma_n), got {self.elite_noise_floor}")
         if self.horizon_noise_growth < 0:
             problems.append(f"horizon_noise_growth must be non-negative, got {self.horizon_noise_growth}")
         if not 0.0 <= self.explore_frac <= 1.0:
@@ -216,6 +223,7 @@ SAMPLE_EFFICIENCY = (
     "population_decay",
     "keep_elites",
     "noise_decay",
+    "elite_noise_floor",
     "horizon_noise_growth",
     "explore_frac",
     "patience",

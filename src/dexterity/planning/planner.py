@@ -153,15 +153,24 @@ class Planner:
         rows, knots, nu = shape
         return coloured_noise(self.rng, (rows, nu, knots), self.config.noise_exponent).transpose(0, 2, 1)
 
-    def _perturb(self, z: np.ndarray, iteration: int = 0, knots: np.ndarray | slice = slice(None)) -> np.ndarray:
+    def _perturb(
+        self,
+        z: np.ndarray,
+        iteration: int = 0,
+        knots: np.ndarray | slice = slice(None),
+        spread: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Sparse noise (modification 3): each entry gets ``sigma_n N(0,1)`` with probability ``f_n``.
 
         With coloured noise the choice is per action dimension, so a perturbation stays smooth in
-        time; ``noise_decay``, ``horizon_noise_growth`` and ``explore_frac`` shape its scale.
-        ``knots`` says which of the horizon's knots ``z`` holds (all of them unless carried over).
+        time; ``noise_decay``, ``elite_noise_floor`` (with the elites' ``spread``, ``(knots, nu)``),
+        ``horizon_noise_growth`` and ``explore_frac`` shape its scale. ``knots`` says which of the
+        horizon's knots ``z`` holds (all of them unless carried over).
         """
         c = self.config
         sigma = c.sigma_noise * c.noise_decay**iteration
+        if spread is not None and c.elite_noise_floor:
+            sigma = sigma * np.clip(spread / c.sigma_noise, c.elite_noise_floor, 1.0)
         if c.horizon_noise_growth:
             sigma = sigma * self._horizon_scale[knots]
         noise = sigma * self._noise(z.shape)
@@ -235,7 +244,8 @@ class Planner:
                 elites = np.argsort(-part_scores, kind="stable")[:n_elite]
                 copies = np.resize(elites, c.population_at(initial, done))
                 new_z = part_z[copies]
-                new_z[n_elite:] = self._perturb(new_z[n_elite:], done)
+                spread = part_z[elites].std(axis=0) if c.elite_noise_floor else None
+                new_z[n_elite:] = self._perturb(new_z[n_elite:], done, spread=spread)
                 refilled.append((new_z, part_previous[copies], part_has[copies]))
             populations = refilled
         if best_row is None:
