@@ -90,3 +90,20 @@ def test_figure_has_the_papers_panels_and_the_authors_column(tmp_path):
 def test_unknown_experiment_is_named(tmp_path):
     with pytest.raises(ValueError, match="unknown experiment 'figure-9'"):
         run_experiment("figure-9", tmp_path, 0.01, 1)
+
+
+def test_humanoid_figure_has_no_success_panel_and_draws_the_papers_quoted_scores(tmp_path):
+    spec = EXPERIMENTS["humanoid"]
+    results = run_experiment("humanoid", tmp_path, progress=False, **TINY)
+    figure = summary_figure(summary_rows(results), spec.has_success, spec.references)
+    (return_axis,) = figure.axes
+    assert return_axis.get_ylabel().startswith("sum of rewards")
+    levels = {
+        line.get_label(): line.get_ydata()[0]
+        for line in return_axis.get_lines()
+        if not line.get_label().startswith("_")
+    }
+    # Appendix C: TOPDM about 15,000 per 1000 steps, almost double the best RL (so about 7,500)
+    assert levels == {"TOPDM (paper)": 15_000.0, "best RL after 10M steps (paper, about)": 7_500.0}
+    assert {t.get_text() for t in return_axis.get_legend().get_texts()} >= {"TOPDM", "TOPDM (paper)"}
+    assert json.loads((tmp_path / "summary.json").read_text())["paper_reference"] == spec.references

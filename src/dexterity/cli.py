@@ -235,14 +235,14 @@ def cmd_experiment(args: argparse.Namespace) -> None:
             print(f"{label:24s} final evaluation returns {finals} after {summary['train_steps_per_run']:,} steps")
         print(f"\n-> {out / 'summary.json'}")
         return
-    from dexterity.experiments.figures import format_results, run_experiment
+    from dexterity.experiments.figures import experiment, format_results, run_experiment
 
     results = run_experiment(
         args.name, out, args.budget, args.seeds, args.preset, args.ray, args.threads, args.episode_steps,
         overrides, args.eval_episodes, not args.no_progress, args.runs, args.rl_budget,
     )  # fmt: skip
     print()
-    print(format_results(results))
+    print(format_results(results, experiment(args.name).has_success))
     print(f"\n-> {out / 'summary.json'}, {out / (args.name + '.png')}")
 
 

@@ -91,11 +91,16 @@ def format_table(rows: list[Summary]) -> str:
     return "\n".join(lines)
 
 
-def plot_summary(rows: list[Summary], path: str | os.PathLike) -> Path:
+def plot_summary(
+    rows: list[Summary],
+    path: str | os.PathLike,
+    success: bool = True,
+    references: dict[str, float] | None = None,
+) -> Path:
     """:func:`summary_figure` written to ``path`` (PNG)."""
     import matplotlib.pyplot as plt
 
-    fig = summary_figure(rows)
+    fig = summary_figure(rows, success, references)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130, bbox_inches="tight")
@@ -103,9 +108,14 @@ def plot_summary(rows: list[Summary], path: str | os.PathLike) -> Path:
     return path
 
 
-def summary_figure(rows: list[Summary]):
+def summary_figure(rows: list[Summary], success: bool = True, references: dict[str, float] | None = None):
     """Grouped bars per environment and method, as the paper's Figures 2-4: success rate at the
-    last step (with the counts) beside the sum of rewards (mean, and the spread over episodes)."""
+    last step (with the counts) beside the sum of rewards (mean, and the spread over episodes).
+
+    ``success=False`` leaves out the success panel for a task that has no success test (Humanoid);
+    ``references`` are published levels of the sum of rewards, drawn as labelled dashed lines
+    (Appendix C quotes its numbers in the text, not as runs).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -114,25 +124,34 @@ def summary_figure(rows: list[Summary]):
     envs = sorted({r.env_id for r in rows})
     methods = list(dict.fromkeys(r.method for r in rows))  # in the order given
     width = 0.8 / len(methods)
-    fig, (success_ax, return_ax) = plt.subplots(1, 2, figsize=(2 * max(3.2, 1.4 * len(envs) + 0.8), 3.6))
+    panel_width = max(3.2, 1.4 * len(envs) + 0.8)
+    if success:
+        fig, (success_ax, return_ax) = plt.subplots(1, 2, figsize=(2 * panel_width, 3.6))
+    else:
+        fig, return_ax = plt.subplots(1, 1, figsize=(panel_width + 1.5, 3.6))
     for k, method in enumerate(methods):
         row = {r.env_id: r for r in rows if r.method == method}
         x = np.arange(len(envs)) + (k - (len(methods) - 1) / 2) * width
-        rates = [row[e].success_rate if e in row else np.nan for e in envs]
-        bars = success_ax.bar(x, rates, width, label=method, color=f"C{k}")
-        counts = [f"{row[e].solved}/{row[e].episodes}" if e in row else "" for e in envs]
-        success_ax.bar_label(bars, labels=counts, fontsize=7, padding=2)
+        if success:
+            rates = [row[e].success_rate if e in row else np.nan for e in envs]
+            bars = success_ax.bar(x, rates, width, color=f"C{k}")
+            counts = [f"{row[e].solved}/{row[e].episodes}" if e in row else "" for e in envs]
+            success_ax.bar_label(bars, labels=counts, fontsize=7, padding=2)
         returns = [row[e].mean_return if e in row else np.nan for e in envs]
         spread = [row[e].std_return if e in row else 0.0 for e in envs]
-        return_ax.bar(x, returns, width, yerr=spread, capsize=2, color=f"C{k}", error_kw={"elinewidth": 0.8})
-    for ax in (success_ax, return_ax):
+        return_ax.bar(
+            x, returns, width, yerr=spread, capsize=2, color=f"C{k}", error_kw={"elinewidth": 0.8}, label=method
+        )
+    for k, (label, level) in enumerate((references or {}).items()):
+        return_ax.axhline(level, color="0.35", linestyle=("--", ":", "-.")[k % 3], linewidth=1.0, label=label)
+    axes = (success_ax, return_ax) if success else (return_ax,)
+    for ax in axes:
         ax.set_xticks(np.arange(len(envs)), [e.removesuffix("-v0") for e in envs], rotation=20, ha="right")
         ax.spines[["top", "right"]].set_visible(False)
-    success_ax.set_ylim(0, 1.12)
-    success_ax.set_ylabel("success rate (last step)")
+    if success:
+        success_ax.set_ylim(0, 1.12)
+        success_ax.set_ylabel("success rate (last step)")
     return_ax.set_ylabel("sum of rewards (mean ± std)")
-    return_ax.legend(
-        *success_ax.get_legend_handles_labels(), fontsize=8, frameon=False, loc="center left", bbox_to_anchor=(1.0, 0.5)
-    )
+    return_ax.legend(fontsize=8, frameon=False, loc="center left", bbox_to_anchor=(1.0, 0.5))
     fig.tight_layout()
     return fig

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +40,8 @@ class Experiment:
     planners: tuple[str, ...]  # labels of :data:`dexterity.experiments.budget.PLANNERS`
     learners: tuple[str, ...] = ()  # labels of :data:`dexterity.rl.her.HER_VARIANTS`
     note: str = ""
+    has_success: bool = True  # False where the task has no success test (Humanoid): no success panel or column
+    references: dict[str, float] = field(default_factory=dict)  # published sums of rewards quoted in the text
 
 
 EXPERIMENTS = {
@@ -79,9 +81,10 @@ EXPERIMENTS = {
         ("TOPDM",),
         note="The paper reports TOPDM at about 15,000 per 1000 steps, almost double the best of PPO, SAC and "
         "SAC with a learned temperature after 10M steps (so about 7,500-8,000); exact RL numbers are not in its text.",
+        has_success=False,
+        references={"TOPDM (paper)": 15_000.0, "best RL after 10M steps (paper, about)": 7_500.0},
     ),
 }
-HUMANOID_REFERENCE = {"TOPDM (paper)": 15_000.0, "best RL after 10M steps (paper, about)": 7_500.0}
 
 
 @dataclass(frozen=True)
@@ -239,8 +242,9 @@ def summary_rows(results: Sequence[MethodResult], with_authors: bool = True) -> 
     return rows
 
 
-def format_results(results: Sequence[MethodResult]) -> str:
-    """The table the command prints: ours per task and method, our budget beside the paper's."""
+def format_results(results: Sequence[MethodResult], success: bool = True) -> str:
+    """The table the command prints: ours per task and method, our budget beside the paper's
+    (``success=False``: a task without a success test shows "-" there)."""
     rows = []
     for r in results:
         ref = AUTHORS.get(r.env_id)
@@ -251,7 +255,7 @@ def format_results(results: Sequence[MethodResult]) -> str:
             [
                 r.env_id,
                 r.method,
-                f"{r.success_rate:.0%}",
+                f"{r.success_rate:.0%}" if success else "-",
                 f"{np.mean(r.returns):.2f} ± {np.std(r.returns):.2f}",
                 f"{np.mean(r.cost):.3g}",
                 f"{r.paper_cost:.3g}",
@@ -277,7 +281,7 @@ def write_outputs(spec, out: Path, results, budget, rl_budget, topdm_preset, pla
         "results": [{**dataclasses.asdict(r), "success_rate": r.success_rate} for r in results],
         "authors": {t: dataclasses.asdict(AUTHORS[t]) for t in spec.tasks if t in AUTHORS},
     }
-    if spec.name == "humanoid":
-        summary["paper_reference"] = HUMANOID_REFERENCE
+    if spec.references:
+        summary["paper_reference"] = spec.references
     atomic_write_json(out / "summary.json", summary)
-    plot_summary(summary_rows(results), out / f"{spec.name}.png")
+    plot_summary(summary_rows(results), out / f"{spec.name}.png", spec.has_success, spec.references)
