@@ -37,6 +37,9 @@ def test_hours_are_steps_over_the_rates():
     assert "1.00" in text and "0.20" in text
     assert "planning: 1.0 core-hours" in text and "training: 0.2 core-hours" in text
     assert "about 0.6 h on 2 cores" in text
+    # on 64 cores the total would take 1.2 / 64 h, but the TOPDM runs take 1/3 h each and are not split
+    wide = format_costs(costs, cores=64, plan_rates={"EggHandOver-v0": 1000.0}, train_rate=100.0)
+    assert "about 0.3 h on 64 cores" in wide and "the longest run alone takes 0.3 h" in wide
     unknown = format_costs(costs, cores=2, plan_rates={}, train_rate=None)
     assert "?" in unknown and "no training rate" in unknown
 
@@ -61,6 +64,8 @@ def test_estimate_runs_nothing(tmp_path, capsys):
     )
     printed = capsys.readouterr().out
     assert "beta 0.7" in printed and "beta 1.0" in printed and "10,000" in printed
+    main(["experiment", "action-coupling", "--out", str(tmp_path / "x"), "--estimate", "--cores", "64"])
+    assert "on 64 cores" in capsys.readouterr().out
     assert not (tmp_path / "x").exists()
 
 

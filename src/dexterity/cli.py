@@ -256,10 +256,16 @@ def _print_experiment_cost(args: argparse.Namespace, overrides: dict) -> None:
     )
     planned = dict.fromkeys(c.env_id for c in costs if c.kind == "plan")  # each task measured once
     rates = {env_id: simulation_rate(env_id) for env_id in planned}
-    print(format_costs(costs, os.cpu_count() or 1, rates, training_rate()))
+    print(format_costs(costs, args.cores or os.cpu_count() or 1, rates, training_rate()))
 
 
 # ---------------------------------------------------------------------------- parser
+def _positive_int(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
+    return int(text)
+
+
 def _grid_columns(text: str) -> int | str:
     if text == "auto":
         return text
@@ -326,6 +332,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--demos", nargs="+", help="PenSpin restart demonstrations (default: the experiment's TOPDM runs)")
     p.add_argument("--td3-set", action="append", default=[], metavar="KEY=VALUE", help="override a TD3 setting")
     p.add_argument("--estimate", action="store_true", help="print every run's steps and the hours here; run nothing")
+    p.add_argument(
+        "--cores", type=_positive_int, metavar="N", help="--estimate the wall time on N cores (default: this machine's)"
+    )
     p.add_argument("--threads", type=int, default=1, help="CPUs per run (default 1)")
     _add_ray_option(p)
     p.add_argument("--no-progress", action="store_true")

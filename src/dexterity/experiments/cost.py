@@ -100,13 +100,19 @@ def training_rate(results: str | os.PathLike | None = None) -> float | None:
 
 
 def format_costs(costs: Sequence[Cost], cores: int, plan_rates: dict[str, float], train_rate: float | None) -> str:
-    """A row per task and method with its hours on one core, and the total on ``cores``."""
+    """A row per task and method with its hours on one core, and the wall time on ``cores``.
+
+    Runs are spread one per core and one run is not split, so the wall time is at least the total
+    over the cores and at least the longest single run (a 10M-step TD3 run is a day on any cluster).
+    """
     from dexterity.evaluation import columns
 
-    rows, plan_hours, train_hours = [], 0.0, 0.0
+    rows, plan_hours, train_hours, longest = [], 0.0, 0.0, 0.0
     for c in costs:
         rate = plan_rates.get(c.env_id) if c.kind == "plan" else train_rate
         hours = None if rate is None else c.steps / rate / 3600
+        if hours is not None:
+            longest = max(longest, hours / c.runs)
         if hours is not None and c.kind == "plan":
             plan_hours += hours
         elif hours is not None:
@@ -127,6 +133,7 @@ def format_costs(costs: Sequence[Cost], cores: int, plan_rates: dict[str, float]
             if train_rate
             else "no training rate on this machine (make bench writes one)"
         ),  # fmt: skip
-        f"about {total / cores:.1f} h on {cores} cores, runs spread one per core (--ray)",
+        f"about {max(total / cores, longest):.1f} h on {cores} cores, runs spread one per core (--ray);"
+        f" the longest run alone takes {longest:.1f} h",
     ]
     return "\n".join(lines)
