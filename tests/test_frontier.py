@@ -119,3 +119,29 @@ def test_phase_timing_counts_the_authors_egg_hand_overs_as_the_data_readme_does(
 def test_summarising_a_folder_without_finished_runs_says_so(tmp_path):
     with pytest.raises(ValueError, match="no finished run"):
         run_frontier(tmp_path, tasks=["EggHandOver-v0"], methods=["quick"], budgets=[1e5], seeds=[0], plan=False)
+
+
+def test_a_folders_summary_keeps_the_points_of_earlier_calls(tmp_path):
+    tiny = dict(tasks=["EggHandOver-v0"], seeds=[0], progress=False, overrides={"horizon": 2}, episode_steps=2)
+    run_frontier(tmp_path, methods=["quick"], budgets=[300], **tiny)
+    run_frontier(tmp_path, methods=["paper"], budgets=[300], **tiny)  # a screen beside the first
+    rows = json.loads((tmp_path / "summary.json").read_text())["rows"]
+    assert [(r["method"], r["seeds"]) for r in rows] == [("paper", [0]), ("quick", [0])]
+    # more seeds of a point replace it, not add a second
+    run_frontier(tmp_path, methods=["quick"], budgets=[300], **{**tiny, "seeds": [0, 1]})
+    rows = json.loads((tmp_path / "summary.json").read_text())["rows"]
+    assert [(r["method"], r["seeds"]) for r in rows] == [("paper", [0]), ("quick", [0, 1])]
+
+
+def test_a_summary_that_is_not_the_frontiers_is_named(tmp_path):
+    (tmp_path / "summary.json").write_text('{"experiment": "gym-tasks", "results": []}')
+    with pytest.raises(ValueError, match="is not a frontier summary"):
+        run_frontier(tmp_path, tasks=["EggHandOver-v0"], methods=["quick"], budgets=[300], seeds=[0],
+                     progress=False, overrides={"horizon": 2}, episode_steps=2)  # fmt: skip
+
+
+def test_the_goal_is_not_judged_from_fewer_than_ten_seeds():
+    # one solved EggHandOver seed at the authors' return would pass every other test of the goal
+    one = Point("EggHandOver-v0", "adaptive", 0.5e6, [0], [True], [26.6], [1], [1.0])
+    assert one.meets_goal() is None
+    assert "-" in format_points([one]).splitlines()[-1].split()

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import os
 from collections import defaultdict
 from collections.abc import Sequence
@@ -64,7 +65,11 @@ class Point:
 
     def meets_goal(self) -> bool | None:
         """The planning issue's goal: the authors' success rate within 10 points and at least 80% of
-        their mean sum of rewards (None where they published nothing for the task)."""
+        their mean sum of rewards. None where it cannot be judged: the authors published nothing
+        for the task, or fewer than :data:`GOAL_MIN_SEEDS` seeds were run (a rate is measured over
+        seeds, not claimed from a few)."""
+        if len(self.solved) < GOAL_MIN_SEEDS:
+            return None
         reference = AUTHORS.get(self.env_id)
         if reference is None:
             return None
@@ -76,6 +81,7 @@ class Point:
 
 GOAL_RATE_GAP = 0.10
 GOAL_RETURN_SHARE = 0.8
+GOAL_MIN_SEEDS = 10  # the issue's confirmation: at least 10 seeds of each development task
 GOAL_SIM_STEPS = 2e6  # per 50-step episode: 1/20 of the authors'
 
 
@@ -139,7 +145,10 @@ def run_frontier(
     """Plan every point (resuming), then write ``summary.json`` and ``frontier.png`` into ``out``.
 
     With ``plan=False`` nothing is planned: the summary and figure hold the runs finished so far
-    (an interrupted experiment's state, to look at while the rest waits).
+    (an interrupted experiment's state, to look at while the rest waits). The folder's summary
+    accumulates: points of other tasks, methods or budgets summarised there before are kept, so
+    screening one more method beside a confirmation does not drop the confirmation; the points
+    summarised now replace their earlier selves. The returned points are this call's.
     """
     out = Path(out)
     planned = frontier_runs(tasks, methods, budgets, seeds, overrides, episode_steps)
@@ -152,9 +161,33 @@ def run_frontier(
         if not demos:
             raise ValueError(f"no finished run of these tasks, methods, budgets and seeds in {out}")
     points = summarise_points(demos, [(method, budget) for _, method, budget in planned])
-    write_summary(out, points)
-    plot_frontier(points, out / "frontier.png")
+    every = merged_points(read_points(out), points)
+    write_summary(out, every)
+    plot_frontier(every, out / "frontier.png")
     return points
+
+
+def _key(point: Point) -> tuple[str, str, float]:
+    return point.env_id, point.method, point.budget
+
+
+def read_points(out: str | os.PathLike) -> list[Point]:
+    """The points of ``out``'s ``summary.json`` (none where there is none yet)."""
+    path = Path(out) / "summary.json"
+    if not path.exists():
+        return []
+    names = {f.name for f in dataclasses.fields(Point)}
+    try:
+        rows = json.loads(path.read_text())["rows"]
+        return [Point(**{k: v for k, v in row.items() if k in names}) for row in rows]
+    except (ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"{path} is not a frontier summary ({error}); move it away to start a new one") from None
+
+
+def merged_points(earlier: Sequence[Point], now: Sequence[Point]) -> list[Point]:
+    """``now`` and the points of ``earlier`` it does not replace, in task, method, budget order."""
+    replaced = {_key(p) for p in now}
+    return sorted([*(p for p in earlier if _key(p) not in replaced), *now], key=_key)
 
 
 def _finished(run: Run, out: Path) -> Demonstration | None:
