@@ -96,11 +96,14 @@ def plot_summary(
     path: str | os.PathLike,
     success: bool = True,
     references: dict[str, float] | None = None,
+    title: str | None = None,
 ) -> Path:
-    """:func:`summary_figure` written to ``path`` (PNG)."""
+    """:func:`summary_figure` written to ``path`` (PNG), under ``title`` if given."""
     import matplotlib.pyplot as plt
 
     fig = summary_figure(rows, success, references)
+    if title:
+        fig.suptitle(title, fontsize=9, y=1.02)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130, bbox_inches="tight")
@@ -124,7 +127,7 @@ def summary_figure(rows: list[Summary], success: bool = True, references: dict[s
     envs = sorted({r.env_id for r in rows})
     methods = list(dict.fromkeys(r.method for r in rows))  # in the order given
     width = 0.8 / len(methods)
-    panel_width = max(3.2, 1.4 * len(envs) + 0.8)
+    panel_width = max(3.2, len(envs) * (0.3 * len(methods) + 0.6) + 0.8)  # room for every bar's count
     if success:
         fig, (success_ax, return_ax) = plt.subplots(1, 2, figsize=(2 * panel_width, 3.6))
     else:
@@ -136,7 +139,7 @@ def summary_figure(rows: list[Summary], success: bool = True, references: dict[s
             rates = [row[e].success_rate if e in row else np.nan for e in envs]
             bars = success_ax.bar(x, rates, width, color=f"C{k}")
             counts = [f"{row[e].solved}/{row[e].episodes}" if e in row else "" for e in envs]
-            success_ax.bar_label(bars, labels=counts, fontsize=7, padding=2)
+            success_ax.bar_label(bars, labels=counts, fontsize=6, padding=2, rotation=90)
         returns = [row[e].mean_return if e in row else np.nan for e in envs]
         spread = [row[e].std_return if e in row else 0.0 for e in envs]
         return_ax.bar(
@@ -149,7 +152,7 @@ def summary_figure(rows: list[Summary], success: bool = True, references: dict[s
         ax.set_xticks(np.arange(len(envs)), [e.removesuffix("-v0") for e in envs], rotation=20, ha="right")
         ax.spines[["top", "right"]].set_visible(False)
     if success:
-        success_ax.set_ylim(0, 1.12)
+        success_ax.set_ylim(0, 1.2)
         success_ax.set_ylabel("success rate (last step)")
     return_ax.set_ylabel("sum of rewards (mean ± std)")
     return_ax.legend(fontsize=8, frameon=False, loc="center left", bbox_to_anchor=(1.0, 0.5))

@@ -284,4 +284,18 @@ def write_outputs(spec, out: Path, results, budget, rl_budget, topdm_preset, pla
     if spec.references:
         summary["paper_reference"] = spec.references
     atomic_write_json(out / "summary.json", summary)
-    plot_summary(summary_rows(results), out / f"{spec.name}.png", spec.has_success, spec.references)
+    plot_summary(
+        summary_rows(results),
+        out / f"{spec.name}.png",
+        spec.has_success,
+        spec.references,
+        _title(spec, budget, rl_budget),
+    )
+
+
+def _title(spec: Experiment, budget: float, rl_budget: float | None) -> str:
+    """What the figure's bars cost, against the paper's: the budget is the first thing to read."""
+    title = f"{spec.figure}: planners at {budget * 100:.3g}% of the paper's simulated steps"
+    if spec.learners:
+        title += f", {', '.join(spec.learners)} at {rl_budget * 100:.3g}% of its training steps"
+    return title
