@@ -108,6 +108,19 @@ def test_each_field_of_a_demonstration_is_validated(run_file, tmp_path, case):
         load_demonstration(bad)
 
 
+def test_a_bound_missed_by_one_rounding_step_is_not_damage(run_file, tmp_path):
+    # MPPI's weighted mean of samples clipped to [-1, 1] can land at 1 + 2.2e-16 (a finished
+    # Figure 3 episode did); the file is sound and must resume
+    arrays = arrays_of(run_file)
+    ulp_over = np.nextafter(1.0, 2.0)
+    rounded = tmp_path / "rounded.npz"
+    best = with_value(arrays["checkpoint_previous_best"], 0, -ulp_over)
+    np.savez(
+        rounded, **{**arrays, "actions": with_value(arrays["actions"], 3, ulp_over), "checkpoint_previous_best": best}
+    )
+    assert load_demonstration(rounded).actions[0].flat[3] == ulp_over
+
+
 def test_files_numpy_cannot_read_name_the_file(run_file, tmp_path):
     arrays = arrays_of(run_file)
     objects = tmp_path / "objects.npz"

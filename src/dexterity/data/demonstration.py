@@ -245,6 +245,11 @@ def _integer(path: Path, arrays: dict[str, np.ndarray], key: str) -> int:
     return int(value)
 
 
+ROUNDING = 1e-9
+"""How far past a bound a stored number may lie: MPPI's weighted mean of samples clipped to
+[-1, 1] can round one ulp beyond it (1 + 2.2e-16), which is no sign of a damaged file."""
+
+
 def _check_number(path: Path, key: str, value: np.ndarray, spec: _Field, sizes: dict[str, int]) -> None:
     kinds, what = ("iu", "integers") if spec.integer else ("iuf", "numbers")
     if value.dtype.kind not in kinds:
@@ -257,7 +262,9 @@ def _check_number(path: Path, key: str, value: np.ndarray, spec: _Field, sizes: 
         raise _fail(path, f"{key} holds {'inf' if spec.nan_unknown else 'NaN or inf'}")
     if spec.values is not None and not np.isin(known, spec.values).all():
         raise _fail(path, f"{key} holds values other than {' and '.join(f'{v:g}' for v in spec.values)}")
-    if (spec.low is not None and (known < spec.low).any()) or (spec.high is not None and (known > spec.high).any()):
+    low = None if spec.low is None else spec.low - ROUNDING
+    high = None if spec.high is None else spec.high + ROUNDING
+    if (low is not None and (known < low).any()) or (high is not None and (known > high).any()):
         where = f"outside [{spec.low:g}, {spec.high:g}]" if spec.high is not None else f"below {spec.low:g}"
         raise _fail(path, f"{key} holds values {where}")
 
@@ -381,7 +388,7 @@ def _check_checkpoint(path: Path, arrays: dict[str, np.ndarray], nu: int) -> Non
     for key in ("checkpoint_previous_best", "checkpoint_previous_elites"):
         if key in arrays and (arrays[key].dtype.kind != "f" or not np.isfinite(arrays[key]).all()):
             raise _fail(path, f"{key} must hold finite floating-point numbers")
-        if key in arrays and (np.abs(arrays[key]) > 1.0).any():  # the planner's samples are clipped to [-1, 1]
+        if key in arrays and (np.abs(arrays[key]) > 1.0 + ROUNDING).any():  # samples are clipped to [-1, 1]
             raise _fail(path, f"{key} holds values outside [-1, 1]")
 
 
