@@ -128,7 +128,9 @@ def summary_figure(rows: list[Summary], success: bool = True, references: dict[s
     methods = list(dict.fromkeys(r.method for r in rows))  # in the order given
     width = 0.8 / len(methods)
     panel_width = max(3.2, len(envs) * (0.3 * len(methods) + 0.6) + 0.8)  # room for every bar's count
-    if success:
+    if success and panel_width > 8:  # many tasks (Figure 3's six): one panel above the other
+        fig, (success_ax, return_ax) = plt.subplots(2, 1, figsize=(panel_width, 7.2))
+    elif success:
         fig, (success_ax, return_ax) = plt.subplots(1, 2, figsize=(2 * panel_width, 3.6))
     else:
         fig, return_ax = plt.subplots(1, 1, figsize=(panel_width + 1.5, 3.6))
