@@ -6,8 +6,10 @@
 Each argument is a group (a folder, a file or a quoted glob) of our demonstrations or the
 authors' published trajectories. For each group: how many episodes arrive (every object within
 5 cm of its goal position) and succeed, and the median and quartiles of the arrival step, the
-first-success step and the steps between them. Comparing a planner's groups against the
-authors' says which phase of the task a smaller budget fails in.
+first-success step and the steps between them, and how far the object is turned from its goal
+when it arrives (radians, median and quartiles) and how many of the arrivals ever come within the
+success test's 0.1 rad. Comparing a planner's groups against the authors' says which phase of the
+task a smaller budget fails in.
 """
 
 from __future__ import annotations
@@ -23,18 +25,21 @@ from dexterity.data.demonstration import expand_paths
 from dexterity.experiments.frontier import phase_costs
 
 
-def _quartiles(values: list[int]) -> str:
+def _quartiles(values: list[float], digits: int = 0) -> str:
     if not values:
         return "-"
     q1, q2, q3 = np.percentile(values, [25, 50, 75])
-    return f"{q2:.0f} ({q1:.0f}-{q3:.0f})"
+    return f"{q2:.{digits}f} ({q1:.{digits}f}-{q3:.{digits}f})"
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("groups", nargs="+", help="folders, files or quoted globs, one group each")
     args = parser.parse_args(argv)
-    print(f"{'group':60s} {'episodes':>8s} {'arrive':>6s} {'succeed':>7s}  arrival step  first success  between")
+    print(
+        f"{'group':60s} {'episodes':>8s} {'arrive':>6s} {'succeed':>7s}  arrival step  first success  between"
+        "  rad at arrival  ever within 0.1 rad"
+    )
     for group in args.groups:
         paths = expand_paths(sorted(glob.glob(group)) or [group], (".npz", ".pkl"))
         phases = [phase_costs(read_any_demonstration(p)) for p in paths]
@@ -45,9 +50,12 @@ def main(argv: list[str] | None = None) -> int:
             for p in phases
             if p["first_success_at_step"] is not None and p["arrived_at_step"] is not None
         ]
+        turned = [p["rotation_at_arrival"] for p in phases if p["rotation_at_arrival"] is not None]
+        turned_later = sum(p["best_rotation_after_arrival"] < 0.1 for p in phases if p["arrived_at_step"] is not None)
         print(
             f"{group[-60:]:60s} {len(phases):8d} {len(arrived):6d} {len(solved):7d}  {_quartiles(arrived):>12s}"
-            f"  {_quartiles(solved):>13s}  {_quartiles(between):>7s}"
+            f"  {_quartiles(solved):>13s}  {_quartiles(between):>7s}  {_quartiles(turned, 2):>14s}"
+            f"  {turned_later:>5d} of {len(arrived)}"
         )
     return 0
 

@@ -76,6 +76,38 @@ def test_phases_split_an_episodes_cost_at_arrival_and_first_success():
     assert phases["holding"] == sum(demo.plan_sim_steps[23:])
 
 
+def test_the_rotation_at_arrival_is_the_specs_angle_at_the_first_step_within_5_cm(scdm_data):
+    import dataclasses
+
+    import mujoco
+    import numpy as np
+
+    from dexterity.data.convert import read_any_demonstration
+    from dexterity.experiments.frontier import _task, phase_costs
+    from dexterity.sim.state import state_slices
+
+    # one of the authors' published EggHandOver trajectories, a reference this code did not make
+    demo = read_any_demonstration(scdm_data / "prerun/EggHandOver-v0/success_1.npz")
+    model = _task("EggHandOver-v0").model
+    address = model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "object:joint")]
+    pose = np.asarray(demo.states)[:, state_slices(model)["qpos"]][:, address : address + 7]
+    position = np.linalg.norm(pose[:, :3] - demo.goal[:3], axis=1)
+    # the spec: d_rot = 2 arccos(clip(w(q_a conj(q_g)))), and w of that product is the dot product
+    angle = 2 * np.arccos(np.clip(pose[:, 3:] @ demo.goal[3:], -1, 1))
+    arrival = int(np.flatnonzero(position < 0.05)[0])
+    phases = phase_costs(demo)
+    assert phases["arrived_at_step"] == arrival
+    assert phases["rotation_at_arrival"] == pytest.approx(angle[arrival], abs=1e-9)
+    assert phases["best_rotation_after_arrival"] == pytest.approx(angle[arrival:].min(), abs=1e-9)
+    assert phases["best_rotation_after_arrival"] < 0.1  # a success: it was turned to its goal
+
+    # the same states against a goal a metre above the hands: the object never arrives
+    unreachable = dataclasses.replace(demo, goal=demo.goal + np.array([0, 0, 1.0, 0, 0, 0, 0]))
+    never = phase_costs(unreachable)
+    assert never["arrived_at_step"] is None
+    assert never["rotation_at_arrival"] is None and never["best_rotation_after_arrival"] is None
+
+
 def test_wilson_interval_matches_the_hand_computed_bounds():
     # z = 1.96: 7/10 -> (0.3968, 0.8922); 0/3 -> (0, 0.5615); 10/10 -> (0.7225, 1)
     assert wilson_interval(7, 10) == pytest.approx((0.3968, 0.8922), abs=1e-4)

@@ -48,7 +48,7 @@ class Point:
     returns: list[float]
     sim_steps: list[int]
     seconds: list[float]
-    phases: list[dict[str, float]] = dataclasses.field(default_factory=list)
+    phases: list[dict[str, float | None]] = dataclasses.field(default_factory=list)
 
     @property
     def success_rate(self) -> float:
@@ -210,21 +210,29 @@ NEAR_GOAL = 0.05
 """Metres from the goal position within which an object counts as arrived in the goal's hand."""
 
 
-def phase_costs(demo: Demonstration) -> dict[str, float]:
+def phase_costs(demo: Demonstration) -> dict[str, float | None]:
     """Simulated steps spent in each phase of a goal task's episode, from what the run recorded.
 
     ``transfer``: until every object is within :data:`NEAR_GOAL` of its goal position (thrown or
     passed and caught by the goal's hand); ``precision``: from then until the first success;
     ``holding``: the rest. A phase never reached gets the episode's remaining steps in the one
     before it, so the three always add up to the episode's simulated steps.
+
+    ``rotation_at_arrival`` (radians, the worst object's): whether the object arrives already
+    turned to its goal, as the authors' episodes do, or must be turned in the hand afterwards,
+    which is what the precision phase then pays for. ``best_rotation_after_arrival`` is the
+    closest it came later. Both are None for an episode that never arrives.
     """
     from dexterity.envs.rewards import pose_distances
     from dexterity.sim.state import state_slices
 
     task = _task(demo.env_id)
     qpos = np.asarray(demo.states)[:, state_slices(task.model)["qpos"]]
-    distance = pose_distances(task.achieved_goal(qpos), np.broadcast_to(demo.goal, (len(qpos), len(demo.goal))))[0]
+    distance, rotation = pose_distances(
+        task.achieved_goal(qpos), np.broadcast_to(demo.goal, (len(qpos), len(demo.goal)))
+    )
     arrived = np.flatnonzero(np.all(distance < NEAR_GOAL, axis=-1))
+    worst_rotation = rotation.max(axis=-1)
     solved = np.flatnonzero(np.asarray(demo.success) == 1.0)
     steps = np.asarray(demo.plan_sim_steps, dtype=float)
     t_arrive = int(arrived[0]) if len(arrived) else len(steps)
@@ -235,6 +243,8 @@ def phase_costs(demo: Demonstration) -> dict[str, float]:
         "holding": float(steps[t_success:].sum()),
         "arrived_at_step": t_arrive if len(arrived) else None,
         "first_success_at_step": int(solved[0]) if len(solved) else None,
+        "rotation_at_arrival": float(worst_rotation[t_arrive]) if len(arrived) else None,
+        "best_rotation_after_arrival": float(worst_rotation[t_arrive:].min()) if len(arrived) else None,
     }
 
 
