@@ -7,8 +7,8 @@ Each argument is a group (a folder, a file or a quoted glob) of our demonstratio
 authors' published trajectories. For each group: how many episodes arrive (every object within
 5 cm of its goal position) and succeed, and the median and quartiles of the arrival step, the
 first-success step and the steps between them, and how far the object is turned from its goal
-when it arrives (radians, median and quartiles) and how many of the arrivals ever come within the
-success test's 0.1 rad. Comparing a planner's groups against the authors' says which phase of the
+when it arrives (radians, median and quartiles), how many of the arrivals ever come within the
+success test's 0.1 rad, and how many steps after arriving the objects spend within its 1 cm. Comparing a planner's groups against the authors' says which phase of the
 task a smaller budget fails in.
 """
 
@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     print(
         f"{'group':60s} {'episodes':>8s} {'arrive':>6s} {'succeed':>7s}  arrival step  first success  between"
-        "  rad at arrival  ever within 0.1 rad"
+        "  rad at arrival  ever within 0.1 rad  steps within 1 cm"
     )
     for group in args.groups:
         paths = expand_paths(sorted(glob.glob(group)) or [group], (".npz", ".pkl"))
@@ -51,11 +51,12 @@ def main(argv: list[str] | None = None) -> int:
             if p["first_success_at_step"] is not None and p["arrived_at_step"] is not None
         ]
         turned = [p["rotation_at_arrival"] for p in phases if p["rotation_at_arrival"] is not None]
+        in_position = [p["steps_in_position"] for p in phases if p["steps_in_position"] is not None]
         turned_later = sum(p["best_rotation_after_arrival"] < 0.1 for p in phases if p["arrived_at_step"] is not None)
         print(
             f"{group[-60:]:60s} {len(phases):8d} {len(arrived):6d} {len(solved):7d}  {_quartiles(arrived):>12s}"
             f"  {_quartiles(solved):>13s}  {_quartiles(between):>7s}  {_quartiles(turned, 2):>14s}"
-            f"  {turned_later:>5d} of {len(arrived)}"
+            f"  {turned_later:>5d} of {len(arrived)}  {_quartiles(in_position):>15s}"
         )
     return 0
 

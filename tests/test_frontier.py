@@ -100,12 +100,14 @@ def test_the_rotation_at_arrival_is_the_specs_angle_at_the_first_step_within_5_c
     assert phases["rotation_at_arrival"] == pytest.approx(angle[arrival], abs=1e-9)
     assert phases["best_rotation_after_arrival"] == pytest.approx(angle[arrival:].min(), abs=1e-9)
     assert phases["best_rotation_after_arrival"] < 0.1  # a success: it was turned to its goal
+    assert phases["steps_in_position"] == int(np.sum(position[arrival:] < 0.01))
 
     # the same states against a goal a metre above the hands: the object never arrives
     unreachable = dataclasses.replace(demo, goal=demo.goal + np.array([0, 0, 1.0, 0, 0, 0, 0]))
     never = phase_costs(unreachable)
     assert never["arrived_at_step"] is None
     assert never["rotation_at_arrival"] is None and never["best_rotation_after_arrival"] is None
+    assert never["steps_in_position"] is None
 
 
 def test_wilson_interval_matches_the_hand_computed_bounds():

@@ -221,7 +221,9 @@ def phase_costs(demo: Demonstration) -> dict[str, float | None]:
     ``rotation_at_arrival`` (radians, the worst object's): whether the object arrives already
     turned to its goal, as the authors' episodes do, or must be turned in the hand afterwards,
     which is what the precision phase then pays for. ``best_rotation_after_arrival`` is the
-    closest it came later. Both are None for an episode that never arrives.
+    closest it came later, and ``steps_in_position`` how many steps from arrival on had every
+    object within the success test's distance, turned or not. All three are None for an episode
+    that never arrives.
     """
     from dexterity.envs.rewards import pose_distances
     from dexterity.sim.state import state_slices
@@ -233,6 +235,7 @@ def phase_costs(demo: Demonstration) -> dict[str, float | None]:
     )
     arrived = np.flatnonzero(np.all(distance < NEAR_GOAL, axis=-1))
     worst_rotation = rotation.max(axis=-1)
+    in_position = np.all(distance < task.pose_reward.pos_tolerance, axis=-1)
     solved = np.flatnonzero(np.asarray(demo.success) == 1.0)
     steps = np.asarray(demo.plan_sim_steps, dtype=float)
     t_arrive = int(arrived[0]) if len(arrived) else len(steps)
@@ -245,6 +248,7 @@ def phase_costs(demo: Demonstration) -> dict[str, float | None]:
         "first_success_at_step": int(solved[0]) if len(solved) else None,
         "rotation_at_arrival": float(worst_rotation[t_arrive]) if len(arrived) else None,
         "best_rotation_after_arrival": float(worst_rotation[t_arrive:].min()) if len(arrived) else None,
+        "steps_in_position": int(in_position[t_arrive:].sum()) if len(arrived) else None,
     }
 
 
