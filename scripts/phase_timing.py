@@ -8,8 +8,9 @@ authors' published trajectories. For each group: how many episodes arrive (every
 5 cm of its goal position) and succeed, and the median and quartiles of the arrival step, the
 first-success step and the steps between them, and how far the object is turned from its goal
 when it arrives (radians, median and quartiles), how many of the arrivals ever come within the
-success test's 0.1 rad, and how many steps after arriving the objects spend within its 1 cm. Comparing a planner's groups against the authors' says which phase of the
-task a smaller budget fails in.
+success test's 0.1 rad, and how many steps after arriving the objects spend within its 1 cm.
+Comparing a planner's groups against the authors' says which phase of the task a smaller budget
+fails in.
 """
 
 from __future__ import annotations

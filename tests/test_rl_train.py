@@ -100,6 +100,32 @@ def test_resume_refuses_another_run(straight, demos):
         train("PenSpin-v0", CONFIG, demos, seed=7, out_dir=straight, resume=False)
 
 
+def test_a_finished_run_kept_without_its_checkpoint_is_not_trained_again(straight, demos, tmp_path, monkeypatch):
+    from dexterity.rl import trainer
+
+    for name in ("summary.json", "curve.csv"):  # what results/ keeps of a run
+        (tmp_path / name).write_bytes((straight / name).read_bytes())
+
+    class Trained(Exception):
+        pass
+
+    def must_not_train(*args, **kwargs):
+        raise Trained
+
+    monkeypatch.setattr(trainer, "_Run", must_not_train)
+    kept = train("PenSpin-v0", CONFIG, demos, seed=7, out_dir=tmp_path, total_steps=STEPS)
+    recorded = read_file(straight / "checkpoint.pt")["meta"]["curve"]  # the run's own record of its curve
+    assert kept.steps == STEPS
+    assert [(r.step, r.eval_return, r.spin_steps_max) for r in kept.curve] == [
+        (r["step"], r["eval_return"], r["spin_steps_max"]) for r in recorded
+    ]
+    # another run, or more steps than were trained, must train
+    another = ((CONFIG, 8, STEPS), (CONFIG.with_overrides(beta=1.0), 7, STEPS), (CONFIG, 7, 2 * STEPS))
+    for config, seed, steps in another:
+        with pytest.raises(Trained):
+            train("PenSpin-v0", config, demos, seed=seed, out_dir=tmp_path, total_steps=steps)
+
+
 def test_demo_restarts_need_demonstrations(tmp_path):
     with pytest.raises(ValueError, match="restarts from demonstrations .* but none were given"):
         train("PenSpin-v0", CONFIG, [], seed=0, out_dir=tmp_path)

@@ -19,6 +19,11 @@ written after the checkpoint of an interrupted run are dropped on resume, so the
 matches the checkpoint; policy.pt and summary.json are rewritten from it too, in case the run was
 killed between writing the checkpoint and them.
 
+A finished run kept without its checkpoint (results are committed without their checkpoints,
+12 MB each at 10,000 steps, mostly replay buffer) is not trained again: when ``summary.json``
+and ``curve.csv`` record the same run (environment, seed, restart points, settings) to at least
+the steps asked for, they are its result. Asked for more steps, such a run must start again.
+
 While it runs, a run holds a :class:`~dexterity.files.RunLock` on its checkpoint
 (``checkpoint.pt.lock``): a second ``train`` into the same folder refuses to start, naming the
 first. A checkpoint that cannot be used is refused with one line that says the run must start
@@ -51,7 +56,7 @@ from dexterity.rl.checkpoint import (
     save_policy,
 )
 from dexterity.rl.config import PRESETS, TD3DemoConfig
-from dexterity.rl.curves import EvalRecord, plot_curves, write_curves
+from dexterity.rl.curves import EvalRecord, plot_curves, read_curves, write_curves
 from dexterity.rl.policy_evaluation import evaluate
 from dexterity.rl.restart_points import RestartPoint, load_restart_points, points_digest
 from dexterity.rl.restart_segments import SegmentRestarts
@@ -132,6 +137,10 @@ def train(
         torch.set_num_threads(torch_threads)
     try:
         with RunLock(out / CHECKPOINT, owned=[out / name for name in RUN_FILES]):
+            finished = _finished_without_checkpoint(out, env_id, config, seed, points, total)
+            if finished is not None:
+                log.info("%s: finished at step %d (kept without its checkpoint), not trained again", out, total)
+                return finished
             run = _Run(env_id, config, points, seed, out)
             try:
                 run.advance(total)
@@ -272,6 +281,30 @@ class _Run:
                 f"{self.out} holds a run with a different {', '.join(differences)}; resume it with the same"
                 " settings, or train into another out_dir"
             )
+
+
+def _finished_without_checkpoint(
+    out: Path, env_id: str, config: TD3DemoConfig, seed: int, points: list[RestartPoint], total: int
+) -> TrainResult | None:
+    """The recorded result of this very run when it finished ``total`` steps and only its checkpoint
+    is gone; None when there is a checkpoint to resume from, or no such record."""
+    if (out / CHECKPOINT).exists() or not (out / SUMMARY).is_file() or not (out / CURVE_CSV).is_file():
+        return None
+    summary = read_summary(out / SUMMARY)
+    saved = TD3DemoConfig.from_dict(summary["config"]).to_dict()
+    same = (
+        summary["env_id"] == env_id
+        and summary["seed"] == seed
+        and summary.get("restart_points") == {"count": len(points), "digest": points_digest(points)}
+        and all(saved[k] == v for k, v in config.to_dict().items() if k not in RESUMABLE_CHANGES)
+    )
+    if not same or summary["step"] < total:
+        return None
+    groups = read_curves(out / CURVE_CSV)
+    curves = [curve for runs in groups.values() for curve in runs]
+    if len(curves) != 1 or not curves[0] or curves[0][-1].step != summary["step"]:
+        return None
+    return TrainResult(out, summary["step"], curves[0], Throughput.from_dict(summary["throughput"]))
 
 
 def read_summary(path: str | os.PathLike) -> dict[str, Any]:
