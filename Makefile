@@ -27,7 +27,7 @@ test: install
 test-slow: install
 	$(PY) -m pytest -q -m slow
 
-# The paper's experiments at small budgets that fit a 2-core machine (four of six measured at 2.5 h, the rest about 1 h), each resumable (the same command
+# The paper's experiments at small budgets that fit a 2-core machine (3.2 h for all six, measured here), each resumable (the same command
 # finishes an interrupted run). `dexterity experiment NAME ... --estimate` prints what each costs;
 # BUDGET=1 RL_BUDGET=1 PENSPIN_BUDGET=1 is the paper's own (PenSpin's planners cost 80x the others').
 BUDGET ?= 0.003
