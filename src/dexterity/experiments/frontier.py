@@ -353,8 +353,9 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
                     f"{sum(p.solved)}/{len(p.solved)}",
                     (x, p.success_rate),
                     fontsize=6,
+                    color=f"C{k}",
                     textcoords="offset points",
-                    xytext=(3, 3),
+                    xytext=(4, 3 + 7 * k),  # stacked by method: points of equal rate and budget coincide
                 )
             return_ax.plot(steps, [p.mean_return for p in mine], "o-", color=f"C{k}")
         reference = AUTHORS.get(env_id)
