@@ -179,3 +179,19 @@ def test_the_goal_is_not_judged_from_fewer_than_ten_seeds():
     one = Point("EggHandOver-v0", "adaptive", 0.5e6, [0], [True], [26.6], [1], [1.0])
     assert one.meets_goal() is None
     assert "-" in format_points([one]).splitlines()[-1].split()
+
+
+def test_a_summary_keeps_the_seeds_of_earlier_calls_when_a_call_plans_other_seeds():
+    from dexterity.experiments.frontier import merged_points
+
+    def point(seeds, returns, method="icem"):
+        n = len(seeds)
+        return Point("EggHandOver-v0", method, 1e6, seeds, [r > 20 for r in returns], returns, [10] * n, [1.0] * n,
+                     [{"transfer": float(s)} for s in seeds])  # fmt: skip
+
+    earlier = [point([0, 1], [18.0, 5.0]), point([0], [3.0], method="quick")]
+    (icem, quick) = merged_points(earlier, [point([2, 1], [25.0, 31.0])])
+    assert icem.seeds == [0, 1, 2]
+    assert icem.returns == [18.0, 31.0, 25.0]  # seed 1 replanned: the newer run's
+    assert icem.solved == [False, True, True] and icem.phases == [{"transfer": s} for s in (0.0, 1.0, 2.0)]
+    assert (quick.seeds, quick.returns) == ([0], [3.0])  # a point the call did not touch is kept

@@ -184,10 +184,24 @@ def read_points(out: str | os.PathLike) -> list[Point]:
         raise ValueError(f"{path} is not a frontier summary ({error}); move it away to start a new one") from None
 
 
+PER_SEED = ("seeds", "solved", "returns", "sim_steps", "seconds", "phases")
+"""The fields of a :class:`Point` that hold one entry per seed."""
+
+
 def merged_points(earlier: Sequence[Point], now: Sequence[Point]) -> list[Point]:
-    """``now`` and the points of ``earlier`` it does not replace, in task, method, budget order."""
-    replaced = {_key(p) for p in now}
-    return sorted([*(p for p in earlier if _key(p) not in replaced), *now], key=_key)
+    """The points of ``earlier`` and ``now``, in task, method, budget order. A point in both keeps
+    the seeds of both, ``now``'s where they overlap: a call that plans seed 1 alone must not drop
+    seed 0 from the summary."""
+    merged = {_key(p): p for p in earlier}
+    for point in now:
+        old = merged.get(_key(point))
+        if old is not None:
+            entries = {seed: (old, i) for i, seed in enumerate(old.seeds)}
+            entries.update({seed: (point, i) for i, seed in enumerate(point.seeds)})
+            chosen = [entries[seed] for seed in sorted(entries)]
+            point = dataclasses.replace(point, **{name: [getattr(p, name)[i] for p, i in chosen] for name in PER_SEED})
+        merged[_key(point)] = point
+    return sorted(merged.values(), key=_key)
 
 
 def _finished(run: Run, out: Path) -> Demonstration | None:
