@@ -184,7 +184,7 @@ def read_points(out: str | os.PathLike) -> list[Point]:
         raise ValueError(f"{path} is not a frontier summary ({error}); move it away to start a new one") from None
 
 
-PER_SEED = ("seeds", "solved", "returns", "sim_steps", "seconds", "phases")
+PER_SEED = tuple(f.name for f in dataclasses.fields(Point) if f.name not in ("env_id", "method", "budget"))
 """The fields of a :class:`Point` that hold one entry per seed."""
 
 

@@ -158,7 +158,7 @@ class _Run:
         self.env_id, self.config, self.seed, self.out = env_id, config, seed, out
         self.seeds = run_seeds(seed)
         self.episode_steps = gym.spec(env_id).max_episode_steps
-        self.restart_points = {"count": len(points), "digest": points_digest(points)}
+        self.restart_points = _restart_record(points)
         env = make_training_env(env_id, config, points)
         if (out / CHECKPOINT).exists():
             try:
@@ -265,22 +265,35 @@ class _Run:
         )
 
     def _check_same_run(self, meta: dict[str, Any]) -> None:
-        saved = TD3DemoConfig.from_dict(meta["config"]).to_dict()
-        differences = [
-            name
-            for name, mine, theirs in (
-                ("env_id", self.env_id, meta["env_id"]),
-                ("seed", self.seed, meta["seed"]),
-                ("restart points", self.restart_points, meta["restart_points"]),
-            )
-            if mine != theirs
-        ]
-        differences += [k for k, v in self.config.to_dict().items() if k not in RESUMABLE_CHANGES and saved[k] != v]
+        differences = run_differences(meta, self.env_id, self.config, self.seed, self.restart_points)
         if differences:
             raise ValueError(
                 f"{self.out} holds a run with a different {', '.join(differences)}; resume it with the same"
                 " settings, or train into another out_dir"
             )
+
+
+def _restart_record(points: list[RestartPoint]) -> dict[str, Any]:
+    """How a run records its restart points: enough to tell another set from the same."""
+    return {"count": len(points), "digest": points_digest(points)}
+
+
+def run_differences(
+    recorded: dict[str, Any], env_id: str, config: TD3DemoConfig, seed: int, restart_points: dict[str, Any]
+) -> list[str]:
+    """What makes the run a checkpoint's meta or a summary records another run than this one: the
+    environment, seed, restart points, or a setting other than those a resume may change."""
+    saved = TD3DemoConfig.from_dict(recorded["config"]).to_dict()
+    differences = [
+        name
+        for name, mine, theirs in (
+            ("env_id", env_id, recorded["env_id"]),
+            ("seed", seed, recorded["seed"]),
+            ("restart points", restart_points, recorded.get("restart_points")),
+        )
+        if mine != theirs
+    ]
+    return differences + [k for k, v in config.to_dict().items() if k not in RESUMABLE_CHANGES and saved[k] != v]
 
 
 def _finished_without_checkpoint(
@@ -291,14 +304,7 @@ def _finished_without_checkpoint(
     if (out / CHECKPOINT).exists() or not (out / SUMMARY).is_file() or not (out / CURVE_CSV).is_file():
         return None
     summary = read_summary(out / SUMMARY)
-    saved = TD3DemoConfig.from_dict(summary["config"]).to_dict()
-    same = (
-        summary["env_id"] == env_id
-        and summary["seed"] == seed
-        and summary.get("restart_points") == {"count": len(points), "digest": points_digest(points)}
-        and all(saved[k] == v for k, v in config.to_dict().items() if k not in RESUMABLE_CHANGES)
-    )
-    if not same or summary["step"] < total:
+    if run_differences(summary, env_id, config, seed, _restart_record(points)) or summary["step"] < total:
         return None
     groups = read_curves(out / CURVE_CSV)
     curves = [curve for runs in groups.values() for curve in runs]
