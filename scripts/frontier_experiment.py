@@ -3,6 +3,8 @@
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier --seeds 3
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier-screen \\
         --methods adaptive spline+knots=0 --budgets 0.5e6 --seeds 1
+    .venv/bin/python scripts/frontier_experiment.py --results results/generalisation \\
+        --generalisation --methods icem --budgets 0.5e6 --seeds 3
 
 Plans every task x method x budget x seed as Ray tasks of ``--threads`` CPUs on this machine (or
 ``--ray ADDRESS``), resuming every run from its file, then writes ``summary.json`` and
@@ -15,13 +17,30 @@ import argparse
 import sys
 
 from dexterity.cluster import LOCAL
-from dexterity.experiments.frontier import BUDGETS, DEVELOPMENT_TASKS, METHODS, format_points, run_frontier
+from dexterity.experiments.frontier import (
+    BUDGETS,
+    DEVELOPMENT_TASKS,
+    GENERALISATION_TASKS,
+    METHODS,
+    format_points,
+    run_frontier,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--results", required=True)
     parser.add_argument("--tasks", nargs="+", default=list(DEVELOPMENT_TASKS))
+    parser.add_argument(
+        "--generalisation",
+        action="store_true",
+        help=f"the tasks reported only ({', '.join(GENERALISATION_TASKS)}), budgets per 50 steps",
+    )
+    parser.add_argument(
+        "--per-50-steps",
+        action="store_true",
+        help="budgets per 50 control steps, as the goal states them (75-step episodes get 1.5x)",
+    )
     parser.add_argument("--methods", nargs="+", default=list(METHODS), help="presets, or preset+KEY=VALUE...")
     parser.add_argument("--budgets", nargs="+", type=float, default=list(BUDGETS), help="env steps per episode")
     parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1")
@@ -30,6 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ray", default=LOCAL, help="Ray address; 'none' plans in this process")
     parser.add_argument("--summarise-only", action="store_true", help="plan nothing: summarise the finished runs")
     args = parser.parse_args(argv)
+    if args.generalisation:
+        args.tasks, args.per_50_steps = list(GENERALISATION_TASKS), True
     try:
         points = run_frontier(
             args.results,
@@ -40,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
             args.threads,
             None if args.ray == "none" else args.ray,
             plan=not args.summarise_only,
+            per_50_steps=args.per_50_steps,
         )
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)

@@ -6,7 +6,14 @@ import json
 
 import pytest
 
-from dexterity.experiments.frontier import Point, format_points, frontier_runs, run_frontier, wilson_interval
+from dexterity.experiments.frontier import (
+    GENERALISATION_TASKS,
+    Point,
+    format_points,
+    frontier_runs,
+    run_frontier,
+    wilson_interval,
+)
 from dexterity.planning import planner as planner_module
 
 
@@ -29,6 +36,21 @@ def test_a_stopped_confirmation_has_planned_the_same_seeds_on_every_task():
     ]  # fmt: skip
     for run, _, budget in runs:
         assert abs(run.config.nominal_sim_steps(50) - budget) < 0.05 * budget
+
+
+def test_budgets_per_50_steps_keep_the_population_per_step_on_longer_episodes():
+    """The goal's budgets are per 50-step episode: the 75-step in-hand tasks get 1.5 times as many
+    steps per episode and so the same population per step as the hand-overs, not two thirds of it."""
+    runs = frontier_runs(GENERALISATION_TASKS, ["icem"], [0.5e6], [0], per_50_steps=True)
+    by_task = {run.env_id: (run, budget) for run, _, budget in runs}
+    assert {run.steps for run, _ in by_task.values()} == {50, 75}
+    for run, budget in by_task.values():
+        assert budget == 0.5e6 * run.steps / 50
+        assert abs(run.config.nominal_sim_steps(run.steps) - budget) < 0.05 * budget
+        assert run.config.population == by_task["BlockHandOver-v0"][0].config.population
+    assert by_task["HandManipulatePenFullPaper-v0"][0].config.name == "icem@0.75M"
+    thinner = {run.env_id: run for run, _, _ in frontier_runs(GENERALISATION_TASKS, ["icem"], [0.5e6], [0])}
+    assert thinner["HandManipulatePenFullPaper-v0"].config.population < thinner["BlockHandOver-v0"].config.population
 
 
 def test_frontier_end_to_end_resumes_without_replanning(tmp_path, monkeypatch):
@@ -195,3 +217,26 @@ def test_a_summary_keeps_the_seeds_of_earlier_calls_when_a_call_plans_other_seed
     assert icem.returns == [18.0, 31.0, 25.0]  # seed 1 replanned: the newer run's
     assert icem.solved == [False, True, True] and icem.phases == [{"transfer": s} for s in (0.0, 1.0, 2.0)]
     assert (quick.seeds, quick.returns) == ([0], [3.0])  # a point the call did not touch is kept
+
+
+def test_the_script_plans_the_generalisation_tasks_with_budgets_per_50_steps(monkeypatch):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "frontier_experiment.py"
+    spec = importlib.util.spec_from_file_location("frontier_experiment", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    asked = {}
+
+    def fake_run_frontier(out, tasks, methods, budgets, seeds, threads, ray, plan, per_50_steps):
+        asked.update(tasks=list(tasks), seeds=list(seeds), per_50_steps=per_50_steps, plan=plan)
+        return []
+
+    monkeypatch.setattr(script, "run_frontier", fake_run_frontier)
+    argv = ["--results", "unused", "--methods", "icem", "--budgets", "5e5", "--seeds", "3"]
+    assert script.main([*argv, "--generalisation"]) == 0
+    assert asked == dict(tasks=list(GENERALISATION_TASKS), seeds=[0, 1, 2], per_50_steps=True, plan=True)
+    assert script.main(argv) == 0
+    assert asked["tasks"] == ["EggHandOver-v0", "PenHandOver-v0", "EggCatchUnderarm-v0"]
+    assert asked["per_50_steps"] is False

@@ -31,6 +31,16 @@ from dexterity.planning.runs import Run, plan_runs
 from dexterity.provenance import library_versions, machine
 
 DEVELOPMENT_TASKS = ("EggHandOver-v0", "PenHandOver-v0", "EggCatchUnderarm-v0")
+GENERALISATION_TASKS = (
+    "BlockHandOver-v0",
+    "EggCatchOverarm-v0",
+    "TwoEggCatchUnderArm-v0",
+    "HandManipulateBlockFullPaper-v0",
+    "HandManipulatePenFullPaper-v0",
+)
+"""Reported only, never tuned on: the chosen preset runs on them unchanged (75-step episodes for
+the last two)."""
+GOAL_EPISODE_STEPS = 50  # the goal's budgets are per 50-step episode
 BUDGETS = (0.25e6, 0.5e6, 1e6, 2e6)
 METHODS = ("quick", "paper", "adaptive", "icem")
 TWO_HAND_TRAJECTORIES = 300  # the authors' published two-hand set: 50 + 54 + 50 + 66 + 50 + 30 files
@@ -105,24 +115,30 @@ def frontier_runs(
     seeds: Sequence[int],
     overrides: dict[str, object] | None = None,
     episode_steps: int | None = None,
+    per_50_steps: bool = False,
 ) -> list[tuple[Run, str, float]]:
-    """Every (run, method, budget): budgets outermost so the cheap points finish first, then
-    methods, then seeds, tasks innermost, so an experiment stopped part way has planned the
+    """Every (run, method, episode budget): budgets outermost so the cheap points finish first,
+    then methods, then seeds, tasks innermost, so an experiment stopped part way has planned the
     same seeds on every task (a confirmation cut short is still balanced).
 
     A method is a preset name, or a preset with overrides spelt as run names spell them
-    (``spline+patience=2``); ``overrides`` apply to every method.
+    (``spline+patience=2``); ``overrides`` apply to every method. With ``per_50_steps`` a budget
+    is per 50 control steps, as the goal states it: a 75-step task's episode gets 1.5 times as
+    many, so every task plans with the same population per step (the preset unchanged) rather
+    than a thinner one on the longer episodes.
     """
     runs = []
     for budget in budgets:
         for method in methods:
             name, own = parse_preset_spec(method)
             base = preset(name, **{**own, **(overrides or {})})
-            configs = {
-                env_id: scaled_to_budget(base, budget, Run(env_id, base, 0, episode_steps).steps) for env_id in tasks
+            steps = {env_id: Run(env_id, base, 0, episode_steps).steps for env_id in tasks}
+            episode_budget = {
+                env_id: budget * steps[env_id] / GOAL_EPISODE_STEPS if per_50_steps else budget for env_id in tasks
             }
+            configs = {env_id: scaled_to_budget(base, episode_budget[env_id], steps[env_id]) for env_id in tasks}
             runs.extend(
-                (Run(env_id, configs[env_id], seed, episode_steps), method, budget)
+                (Run(env_id, configs[env_id], seed, episode_steps), method, episode_budget[env_id])
                 for seed in seeds
                 for env_id in tasks
             )
@@ -141,6 +157,7 @@ def run_frontier(
     overrides: dict[str, object] | None = None,
     episode_steps: int | None = None,
     plan: bool = True,
+    per_50_steps: bool = False,
 ) -> list[Point]:
     """Plan every point (resuming), then write ``summary.json`` and ``frontier.png`` into ``out``.
 
@@ -151,7 +168,7 @@ def run_frontier(
     summarised now replace their earlier selves. The returned points are this call's.
     """
     out = Path(out)
-    planned = frontier_runs(tasks, methods, budgets, seeds, overrides, episode_steps)
+    planned = frontier_runs(tasks, methods, budgets, seeds, overrides, episode_steps, per_50_steps)
     if plan:
         demos = plan_runs([run for run, _, _ in planned], out, threads, progress, ray)
     else:
