@@ -8,9 +8,10 @@ authors' published trajectories. For each group: how many episodes arrive (every
 5 cm of its goal position) and succeed, and the median and quartiles of the arrival step, the
 first-success step and the steps between them, and how far the object is turned from its goal
 when it arrives (radians, median and quartiles), how many of the arrivals ever come within the
-success test's 0.1 rad, and how many steps after arriving the objects spend within its 1 cm.
-Comparing a planner's groups against the authors' says which phase of the task a smaller budget
-fails in.
+success test's 0.1 rad, how many steps after arriving the objects spend within its 1 cm, and
+what share of the simulated steps each phase cost (median over the episodes that recorded their
+steps; the authors' files do not). Comparing a planner's groups against the authors' says which
+phase of the task a smaller budget fails in.
 """
 
 from __future__ import annotations
@@ -33,13 +34,25 @@ def _quartiles(values: list[float], digits: int = 0) -> str:
     return f"{q2:.{digits}f} ({q1:.{digits}f}-{q3:.{digits}f})"
 
 
+def _budget_shares(phases: list[dict]) -> str:
+    """Median percent of an episode's simulated steps spent before arrival, between arrival and the
+    first success, and after it: which phase a budget goes to, as the planner recorded it."""
+    names = ("transfer", "precision", "holding")
+    spent = np.array([[p[name] for name in names] for p in phases], dtype=float).reshape(-1, len(names))
+    spent = spent[spent.sum(axis=1) > 0]
+    if not len(spent):
+        return "-"
+    share = np.median(100 * spent / spent.sum(axis=1, keepdims=True), axis=0)
+    return "/".join(f"{value:.0f}" for value in share)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("groups", nargs="+", help="folders, files or quoted globs, one group each")
     args = parser.parse_args(argv)
     print(
         f"{'group':60s} {'episodes':>8s} {'arrive':>6s} {'succeed':>7s}  arrival step  first success  between"
-        "  rad at arrival  ever within 0.1 rad  steps within 1 cm"
+        "  rad at arrival  ever within 0.1 rad  steps within 1 cm  sim steps % transfer/precision/holding"
     )
     for group in args.groups:
         paths = expand_paths(sorted(glob.glob(group)) or [group], (".npz", ".pkl"))
@@ -53,11 +66,12 @@ def main(argv: list[str] | None = None) -> int:
         ]
         turned = [p["rotation_at_arrival"] for p in phases if p["rotation_at_arrival"] is not None]
         in_position = [p["steps_in_position"] for p in phases if p["steps_in_position"] is not None]
+        shares = _budget_shares(phases)
         turned_later = sum(p["best_rotation_after_arrival"] < 0.1 for p in phases if p["arrived_at_step"] is not None)
         print(
             f"{group[-60:]:60s} {len(phases):8d} {len(arrived):6d} {len(solved):7d}  {_quartiles(arrived):>12s}"
             f"  {_quartiles(solved):>13s}  {_quartiles(between):>7s}  {_quartiles(turned, 2):>14s}"
-            f"  {turned_later:>5d} of {len(arrived)}  {_quartiles(in_position):>15s}"
+            f"  {turned_later:>5d} of {len(arrived)}  {_quartiles(in_position):>15s}  {shares:>15s}"
         )
     return 0
 

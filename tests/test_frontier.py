@@ -170,6 +170,29 @@ def test_phase_timing_counts_the_authors_egg_hand_overs_as_the_data_readme_does(
     row = capsys.readouterr().out.splitlines()[1].split()
     # 54 files: success_1..53 and failure_1, which "does reach success at earlier steps" (data README)
     assert row[1:4] == ["54", "54", "54"]
+    assert row[-1] == "-"  # the authors' files record no simulated steps per control step
+
+
+def test_phase_timing_splits_the_simulated_steps_at_arrival_and_first_success(capsys):
+    import importlib.util
+    from pathlib import Path
+
+    import numpy as np
+
+    from dexterity.data.demonstration import load_demonstration
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("phase_timing", root / "scripts" / "phase_timing.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    path = root / "results/topdm-quick-egg/EggHandOver-v0_quick_seed0.npz"  # first success at step 23
+    assert script.main([str(path)]) == 0
+    shares = capsys.readouterr().out.splitlines()[1].split()[-1]
+    demo = load_demonstration(path)
+    steps = np.asarray(demo.plan_sim_steps, dtype=float)
+    arrival = script.phase_costs(demo)["arrived_at_step"]  # tested against the spec above
+    expected = [steps[:arrival].sum(), steps[arrival:23].sum(), steps[23:].sum()]
+    assert shares == "/".join(f"{100 * s / steps.sum():.0f}" for s in expected)
 
 
 def test_summarising_a_folder_without_finished_runs_says_so(tmp_path):
