@@ -360,7 +360,7 @@ def format_points(points: Sequence[Point]) -> str:
 def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
     """A column per task: success rate (top, with its 95% Wilson interval) and mean sum of rewards
     (bottom) against the mean simulated steps per episode, a line per method, the authors'
-    published point as a star."""
+    published point as a star, the goal shaded."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -375,7 +375,10 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
             mine = sorted((p for p in points if p.env_id == env_id and p.method == method), key=lambda p: p.budget)
             if not mine:
                 continue
-            steps = [np.mean(p.sim_steps) for p in mine]
+            # methods nudged apart along x (4% a method, small on a log axis) so that points of equal
+            # budget and rate do not hide each other
+            nudge = 1.04 ** (k - (len(methods) - 1) / 2)
+            steps = [np.mean(p.sim_steps) * nudge for p in mine]
             rates = np.array([p.success_rate for p in mine])
             spans = np.abs(np.array([p.success_interval for p in mine]).T - rates)  # Wilson 95%
             success_ax.errorbar(steps, rates, yerr=spans, fmt="o-", color=f"C{k}", capsize=2, label=method)
