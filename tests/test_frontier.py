@@ -219,6 +219,24 @@ def test_a_summary_that_is_not_the_frontiers_is_named(tmp_path):
                      progress=False, overrides={"horizon": 2}, episode_steps=2)  # fmt: skip
 
 
+@pytest.mark.parametrize(
+    ("env_id", "sim_steps", "expected"),
+    [
+        ("EggHandOver-v0", 2.0e6, True),  # at the goal's 2M per 50-step episode
+        ("EggHandOver-v0", 2.1e6, False),  # the authors' rate and return, but past the budget
+        ("HandManipulatePenFullPaper-v0", 2.9e6, True),  # 75-step episodes: 3M
+        ("HandManipulatePenFullPaper-v0", 3.1e6, False),
+    ],
+)
+def test_the_goal_holds_only_within_two_million_steps_per_fifty_control_steps(env_id, sim_steps, expected):
+    from dexterity.experiments.reference import AUTHORS
+
+    reference = AUTHORS[env_id]
+    point = Point(env_id, "paper", 2e6, list(range(10)), [True] * 10, [reference.mean_return] * 10,
+                  [int(sim_steps)] * 10, [1.0] * 10)  # fmt: skip
+    assert point.meets_goal() is expected
+
+
 def test_the_goal_is_not_judged_from_fewer_than_ten_seeds():
     # one solved EggHandOver seed at the authors' return would pass every other test of the goal
     one = Point("EggHandOver-v0", "adaptive", 0.5e6, [0], [True], [26.6], [1], [1.0])

@@ -27,6 +27,7 @@ from dexterity.experiments.reference import AUTHORS
 from dexterity.files import atomic_write_json
 from dexterity.overrides import parse_preset_spec
 from dexterity.planning.config import budget_label, preset, scaled_to_budget
+from dexterity.planning.runner import paper_episode_steps
 from dexterity.planning.runs import Run, plan_runs
 from dexterity.provenance import library_versions, machine
 
@@ -75,16 +76,17 @@ class Point:
 
     def meets_goal(self) -> bool | None:
         """The planning issue's goal: the authors' success rate within 10 points and at least 80% of
-        their mean sum of rewards. None where it cannot be judged: the authors published nothing
-        for the task, or fewer than :data:`GOAL_MIN_SEEDS` seeds were run (a rate is measured over
-        seeds, not claimed from a few)."""
+        their mean sum of rewards, simulating no more than :func:`goal_sim_steps` per episode. None
+        where it cannot be judged: the authors published nothing for the task, or fewer than
+        :data:`GOAL_MIN_SEEDS` seeds were run (a rate is measured over seeds, not claimed from a few)."""
         if len(self.solved) < GOAL_MIN_SEEDS:
             return None
         reference = AUTHORS.get(self.env_id)
         if reference is None:
             return None
         return bool(
-            self.success_rate >= reference.success_rate - GOAL_RATE_GAP
+            np.mean(self.sim_steps) <= goal_sim_steps(self.env_id)
+            and self.success_rate >= reference.success_rate - GOAL_RATE_GAP
             and self.mean_return >= GOAL_RETURN_SHARE * reference.mean_return
         )
 
@@ -93,6 +95,12 @@ GOAL_RATE_GAP = 0.10
 GOAL_RETURN_SHARE = 0.8
 GOAL_MIN_SEEDS = 10  # the issue's confirmation: at least 10 seeds of each development task
 GOAL_SIM_STEPS = 2e6  # per 50-step episode: 1/20 of the authors'
+
+
+def goal_sim_steps(env_id: str) -> float:
+    """The goal's budget for one of ``env_id``'s episodes: :data:`GOAL_SIM_STEPS` per 50 control
+    steps, so the 75-step in-hand tasks may simulate 3M."""
+    return GOAL_SIM_STEPS * paper_episode_steps(env_id) / GOAL_EPISODE_STEPS
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
@@ -402,14 +410,15 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
             ax.set_xscale("log")
             ax.spines[["top", "right"]].set_visible(False)
         if reference is not None:  # the planning goal: their rate within 10 points, 80% of their return, <= 2M
-            low = min(success_ax.get_xlim()[0], GOAL_SIM_STEPS / 2)
+            most = goal_sim_steps(env_id)
+            low = min(success_ax.get_xlim()[0], most / 2)
             for ax, bottom, top in (
                 (success_ax, reference.success_rate - GOAL_RATE_GAP, 1.1),
                 (return_ax, GOAL_RETURN_SHARE * reference.mean_return, 1.05 * reference.mean_return),
             ):
                 right = ax.get_xlim()[1]
-                ax.fill_between([low, GOAL_SIM_STEPS], bottom, top, color="0.5", alpha=0.15, lw=0,
-                                label="goal (<= 2M steps)" if ax is success_ax else None)  # fmt: skip
+                ax.fill_between([low, most], bottom, top, color="0.5", alpha=0.15, lw=0,
+                                label="goal (<= 2M steps / 50)" if ax is success_ax else None)  # fmt: skip
                 ax.set_xlim(low, right)
         return_ax.set_xlabel("simulated env steps / episode")
     axes[0, 0].set_ylabel("success rate (last step)")
