@@ -30,8 +30,9 @@ from dexterity.experiments.frontier import (
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--results", required=True)
-    parser.add_argument("--tasks", nargs="+", default=list(DEVELOPMENT_TASKS))
-    parser.add_argument(
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--tasks", nargs="+", default=list(DEVELOPMENT_TASKS))
+    which.add_argument(
         "--generalisation",
         action="store_true",
         help=f"the tasks reported only ({', '.join(GENERALISATION_TASKS)}), budgets per 50 steps",

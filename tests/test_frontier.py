@@ -281,3 +281,5 @@ def test_the_script_plans_the_generalisation_tasks_with_budgets_per_50_steps(mon
     assert script.main(argv) == 0
     assert asked["tasks"] == ["EggHandOver-v0", "PenHandOver-v0", "EggCatchUnderarm-v0"]
     assert asked["per_50_steps"] is False
+    with pytest.raises(SystemExit):  # the suite names its own tasks: asking for others too is a mistake
+        script.main([*argv, "--generalisation", "--tasks", "EggHandOver-v0"])
