@@ -461,7 +461,7 @@ def test_a_signalled_plan_resumes_to_the_uninterrupted_demonstration(uninterrupt
             except DemonstrationError:
                 pass  # written atomically, so never half-written; retried all the same
         process.send_signal(getattr(signal, sig))
-        process.communicate(timeout=60)
+        process.communicate(timeout=300)  # as generous as the deadline above: a starved run still exits
     finally:
         if process.poll() is None:
             process.kill()
