@@ -9,9 +9,12 @@ fixture, which skips it with that place as the reason when the data is absent.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 # the GL backend is fixed when mujoco is first imported, which a test module may do before
 # importing dexterity; choose it here, as dexterity itself would
@@ -49,6 +52,24 @@ def pytest_report_header(config: pytest.Config) -> str:
 def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config) -> None:
     if config.get_verbosity() < 0:  # -q leaves the header out: say it at the end instead
         terminalreporter.write_line(_data_line())
+
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+@pytest.fixture
+def load_script(monkeypatch) -> Callable[[str], ModuleType]:
+    """``load_script("phase_timing")``: a module of ``scripts/`` (not a package), imported from its
+    file and registered in ``sys.modules`` for the test, where a dataclass of it looks its module up."""
+
+    def load(name: str) -> ModuleType:
+        spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
+        script = importlib.util.module_from_spec(spec)
+        monkeypatch.setitem(sys.modules, name, script)
+        spec.loader.exec_module(script)
+        return script
+
+    return load
 
 
 @pytest.fixture(scope="session")

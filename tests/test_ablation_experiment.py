@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
@@ -12,18 +10,13 @@ pytest.importorskip("ray")
 
 from dexterity.data.demonstration import load_demonstration  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+
+@pytest.fixture
+def script(load_script):
+    return load_script("ablation_experiment")
 
 
-def load_script():
-    spec = importlib.util.spec_from_file_location("ablation_experiment", ROOT / "scripts" / "ablation_experiment.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    return script
-
-
-def test_tiny_ablation_runs_every_method_once_and_resumes(tmp_path, capsys):
-    script = load_script()
+def test_tiny_ablation_runs_every_method_once_and_resumes(tmp_path, capsys, script):
     argv = ["--results", str(tmp_path), "--seeds", "1", "--episode-steps", "3", "--budget", "2", "2", "20"]
     assert script.main(argv) == 0
     files = sorted(tmp_path.glob("*.npz"))
@@ -42,13 +35,12 @@ def test_tiny_ablation_runs_every_method_once_and_resumes(tmp_path, capsys):
     assert {f.name: load_demonstration(f).plan_seconds for f in sorted(tmp_path.glob("*.npz"))} == recorded
 
 
-def test_the_quick_budget_reuses_the_quick_presets_runs():
-    script = load_script()
+def test_the_quick_budget_reuses_the_quick_presets_runs(script):
     full = script.config_of("quick", script.QUICK_BUDGET)
     assert full.name == "quick"
     assert full == script.config_of("ablation-full", script.QUICK_BUDGET)  # the same search, by value
 
 
-def test_bad_seed_count(tmp_path, capsys):
-    assert load_script().main(["--results", str(tmp_path), "--seeds", "0"]) == 2
+def test_bad_seed_count(tmp_path, capsys, script):
+    assert script.main(["--results", str(tmp_path), "--seeds", "0"]) == 2
     assert "--seeds must be at least 1" in capsys.readouterr().err

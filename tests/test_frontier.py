@@ -158,14 +158,8 @@ def test_the_goal_is_the_authors_rate_within_ten_points_and_four_fifths_of_their
     assert point.meets_goal() is expected
 
 
-def test_phase_timing_counts_the_authors_egg_hand_overs_as_the_data_readme_does(scdm_data, capsys):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "phase_timing.py"
-    spec = importlib.util.spec_from_file_location("phase_timing", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+def test_phase_timing_counts_the_authors_egg_hand_overs_as_the_data_readme_does(scdm_data, capsys, load_script):
+    script = load_script("phase_timing")
     assert script.main([str(scdm_data / "prerun" / "EggHandOver-v0")]) == 0
     row = capsys.readouterr().out.splitlines()[1].split()
     # 54 files: success_1..53 and failure_1, which "does reach success at earlier steps" (data README)
@@ -173,19 +167,16 @@ def test_phase_timing_counts_the_authors_egg_hand_overs_as_the_data_readme_does(
     assert row[-1] == "-"  # the authors' files record no simulated steps per control step
 
 
-def test_phase_timing_splits_the_simulated_steps_at_arrival_and_first_success(capsys):
-    import importlib.util
+def test_phase_timing_splits_the_simulated_steps_at_arrival_and_first_success(capsys, load_script):
     from pathlib import Path
 
     import numpy as np
 
     from dexterity.data.demonstration import load_demonstration
 
-    root = Path(__file__).resolve().parents[1]
-    spec = importlib.util.spec_from_file_location("phase_timing", root / "scripts" / "phase_timing.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    path = root / "results/topdm-quick-egg/EggHandOver-v0_quick_seed0.npz"  # first success at step 23
+    script = load_script("phase_timing")
+    # session 1's quick episode: first success at step 23
+    path = Path(__file__).resolve().parents[1] / "results/topdm-quick-egg/EggHandOver-v0_quick_seed0.npz"
     assert script.main([str(path)]) == 0
     shares = capsys.readouterr().out.splitlines()[1].split()[-1]
     demo = load_demonstration(path)
@@ -260,14 +251,8 @@ def test_a_summary_keeps_the_seeds_of_earlier_calls_when_a_call_plans_other_seed
     assert (quick.seeds, quick.returns) == ([0], [3.0])  # a point the call did not touch is kept
 
 
-def test_the_script_plans_the_generalisation_tasks_with_budgets_per_50_steps(monkeypatch):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "frontier_experiment.py"
-    spec = importlib.util.spec_from_file_location("frontier_experiment", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+def test_the_script_plans_the_generalisation_tasks_with_budgets_per_50_steps(monkeypatch, load_script):
+    script = load_script("frontier_experiment")
     asked = {}
 
     def fake_run_frontier(out, tasks, methods, budgets, seeds, threads, ray, plan, per_50_steps):

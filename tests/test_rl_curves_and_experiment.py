@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -55,11 +53,8 @@ def test_projection_uses_each_phase_rate():
     assert Throughput.from_dict({**throughput.to_dict(), **throughput.rates()}) == throughput
 
 
-def test_experiment_script_with_a_tiny_budget(tmp_path, monkeypatch, scdm_data):
-    spec = importlib.util.spec_from_file_location("penspin_experiment", ROOT / "scripts" / "penspin_experiment.py")
-    script = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, spec.name, script)  # its dataclass looks its module up there
-    spec.loader.exec_module(script)
+def test_experiment_script_with_a_tiny_budget(tmp_path, monkeypatch, scdm_data, load_script):
+    script = load_script("penspin_experiment")
     overrides = {
         "hidden_sizes": "(8,8)",
         "batch_size": "8",
