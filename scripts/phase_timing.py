@@ -10,8 +10,10 @@ first-success step and the steps between them, and how far the object is turned 
 when it arrives (radians, median and quartiles), how many of the arrivals ever come within the
 success test's 0.1 rad, how many steps after arriving the objects spend within its 1 cm, and
 what share of the simulated steps each phase cost (median over the episodes that recorded their
-steps; the authors' files do not). Comparing a planner's groups against the authors' says which
-phase of the task a smaller budget fails in.
+steps; the authors' files do not), and how the episodes end: how many are solved at the last step,
+in position but not turned, near but not in position, dropped after arriving, or never arrived.
+Comparing a planner's groups against the authors' says which phase of the task a smaller budget
+fails in.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 
 from dexterity.data.convert import read_any_demonstration
 from dexterity.data.demonstration import expand_paths
-from dexterity.experiments.frontier import phase_costs
+from dexterity.experiments.frontier import OUTCOMES, phase_costs
 
 
 def _quartiles(values: list[float], digits: int = 0) -> str:
@@ -53,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{'group':60s} {'episodes':>8s} {'arrive':>6s} {'succeed':>7s}  arrival step  first success  between"
         "  rad at arrival  ever within 0.1 rad  steps within 1 cm  sim steps % transfer/precision/holding"
+        f"  ends {'/'.join(OUTCOMES)}"
     )
     for group in args.groups:
         paths = expand_paths(sorted(glob.glob(group)) or [group], (".npz", ".pkl"))
@@ -67,11 +70,12 @@ def main(argv: list[str] | None = None) -> int:
         turned = [p["rotation_at_arrival"] for p in phases if p["rotation_at_arrival"] is not None]
         in_position = [p["steps_in_position"] for p in phases if p["steps_in_position"] is not None]
         shares = _budget_shares(phases)
+        ends = "/".join(str(sum(p["outcome"] == outcome for p in phases)) for outcome in OUTCOMES)
         turned_later = sum(p["best_rotation_after_arrival"] < 0.1 for p in phases if p["arrived_at_step"] is not None)
         print(
             f"{group[-60:]:60s} {len(phases):8d} {len(arrived):6d} {len(solved):7d}  {_quartiles(arrived):>12s}"
             f"  {_quartiles(solved):>13s}  {_quartiles(between):>7s}  {_quartiles(turned, 2):>14s}"
-            f"  {turned_later:>5d} of {len(arrived)}  {_quartiles(in_position):>15s}  {shares:>15s}"
+            f"  {turned_later:>5d} of {len(arrived)}  {_quartiles(in_position):>15s}  {shares:>15s}  {ends:>10s}"
         )
     return 0
 

@@ -130,6 +130,35 @@ def test_the_rotation_at_arrival_is_the_specs_angle_at_the_first_step_within_5_c
     assert never["arrived_at_step"] is None
     assert never["rotation_at_arrival"] is None and never["best_rotation_after_arrival"] is None
     assert never["steps_in_position"] is None
+    assert never["outcome"] == "never arrived"
+
+
+@pytest.mark.parametrize(
+    ("path", "metres", "radians", "outcome"),
+    [
+        # the authors' trajectories, their last step by the spec's d_pos and d_rot (hand-computed)
+        ("EggHandOver-v0/success_1", None, None, "solved"),
+        ("EggHandOver-v0/failure_1", 0.0068, 0.110, "turning"),  # in its 1 cm, 0.01 rad short
+        ("HandManipulatePenFull-v0/failure_14", 0.0280, 0.022, "placing"),  # turned, 2.8 cm away
+        ("HandManipulatePenFull-v0/failure_16", 0.4174, 1.328, "dropped"),
+    ],
+)
+def test_an_episode_ends_in_the_phase_its_last_step_is_in(scdm_data, path, metres, radians, outcome):
+    import mujoco
+    import numpy as np
+
+    from dexterity.data.convert import read_any_demonstration
+    from dexterity.experiments.frontier import _task, phase_costs
+    from dexterity.sim.state import state_slices
+
+    demo = read_any_demonstration(scdm_data / "prerun" / f"{path}.npz")
+    if metres is not None:
+        model = _task(demo.env_id).model
+        address = model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "object:joint")]
+        pose = np.asarray(demo.states)[-1, state_slices(model)["qpos"]][address : address + 7]
+        assert np.linalg.norm(pose[:3] - demo.goal[:3]) == pytest.approx(metres, abs=1e-4)
+        assert 2 * np.arccos(np.clip(pose[3:] @ demo.goal[3:], -1, 1)) == pytest.approx(radians, abs=1e-3)
+    assert phase_costs(demo)["outcome"] == outcome
 
 
 def test_wilson_interval_matches_the_hand_computed_bounds():
@@ -164,7 +193,9 @@ def test_phase_timing_counts_the_authors_egg_hand_overs_as_the_data_readme_does(
     row = capsys.readouterr().out.splitlines()[1].split()
     # 54 files: success_1..53 and failure_1, which "does reach success at earlier steps" (data README)
     assert row[1:4] == ["54", "54", "54"]
-    assert row[-1] == "-"  # the authors' files record no simulated steps per control step
+    assert row[-2] == "-"  # the authors' files record no simulated steps per control step
+    # ends: 53 solved at the last step; failure_1 is in position at the end, not turned (below)
+    assert row[-1] == "53/1/0/0/0"
 
 
 def test_phase_timing_splits_the_simulated_steps_at_arrival_and_first_success(capsys, load_script):
@@ -178,7 +209,7 @@ def test_phase_timing_splits_the_simulated_steps_at_arrival_and_first_success(ca
     # session 1's quick episode: first success at step 23
     path = Path(__file__).resolve().parents[1] / "results/topdm-quick-egg/EggHandOver-v0_quick_seed0.npz"
     assert script.main([str(path)]) == 0
-    shares = capsys.readouterr().out.splitlines()[1].split()[-1]
+    shares = capsys.readouterr().out.splitlines()[1].split()[-2]
     demo = load_demonstration(path)
     steps = np.asarray(demo.plan_sim_steps, dtype=float)
     arrival = script.phase_costs(demo)["arrived_at_step"]  # tested against the spec above

@@ -59,7 +59,7 @@ class Point:
     returns: list[float]
     sim_steps: list[int]
     seconds: list[float]
-    phases: list[dict[str, float | None]] = dataclasses.field(default_factory=list)
+    phases: list[dict[str, float | str | None]] = dataclasses.field(default_factory=list)
 
     @property
     def success_rate(self) -> float:
@@ -246,10 +246,14 @@ def _task(env_id: str):
 
 
 NEAR_GOAL = 0.05
+OUTCOMES = ("solved", "turning", "placing", "dropped", "never arrived")
+"""How an episode ends, from its last step: solved; every object within the success distance but
+one not turned to within the success angle; every object within :data:`NEAR_GOAL` but not the
+success distance; an object that had arrived and is farther than that again; never arrived."""
 """Metres from the goal position within which an object counts as arrived in the goal's hand."""
 
 
-def phase_costs(demo: Demonstration) -> dict[str, float | None]:
+def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
     """Simulated steps spent in each phase of a goal task's episode, from what the run recorded.
 
     ``transfer``: until every object is within :data:`NEAR_GOAL` of its goal position (thrown or
@@ -262,7 +266,8 @@ def phase_costs(demo: Demonstration) -> dict[str, float | None]:
     which is what the precision phase then pays for. ``best_rotation_after_arrival`` is the
     closest it came later, and ``steps_in_position`` how many steps from arrival on had every
     object within the success test's distance, turned or not. All three are None for an episode
-    that never arrives.
+    that never arrives. ``outcome`` is the episode's last step, one of :data:`OUTCOMES`: which of
+    the phases an unsolved episode was still in when it ran out of steps.
     """
     from dexterity.envs.rewards import pose_distances
     from dexterity.sim.state import state_slices
@@ -277,6 +282,14 @@ def phase_costs(demo: Demonstration) -> dict[str, float | None]:
     in_position = np.all(distance < task.pose_reward.pos_tolerance, axis=-1)
     solved = np.flatnonzero(np.asarray(demo.success) == 1.0)
     steps = np.asarray(demo.plan_sim_steps, dtype=float)
+    if in_position[-1] and np.all(rotation[-1] < task.pose_reward.rot_tolerance):
+        outcome = "solved"
+    elif not len(arrived):
+        outcome = "never arrived"
+    elif np.any(distance[-1] >= NEAR_GOAL):
+        outcome = "dropped"
+    else:
+        outcome = "turning" if in_position[-1] else "placing"
     t_arrive = int(arrived[0]) if len(arrived) else len(steps)
     t_success = max(int(solved[0]), t_arrive) if len(solved) else len(steps)
     return {
@@ -288,6 +301,7 @@ def phase_costs(demo: Demonstration) -> dict[str, float | None]:
         "rotation_at_arrival": float(worst_rotation[t_arrive]) if len(arrived) else None,
         "best_rotation_after_arrival": float(worst_rotation[t_arrive:].min()) if len(arrived) else None,
         "steps_in_position": int(in_position[t_arrive:].sum()) if len(arrived) else None,
+        "outcome": outcome,
     }
 
 
