@@ -14,6 +14,13 @@ steps; the authors' files do not), and how the episodes end: how many are solved
 in position but not turned, near but not in position, dropped after arriving, or never arrived.
 Comparing a planner's groups against the authors' says which phase of the task a smaller budget
 fails in.
+
+    .venv/bin/python scripts/phase_timing.py --steps 'results/frontier/EggCatchUnderarm-v0_icem@0.5M_seed1.npz'
+
+prints one episode step by step instead: how far its object is from the goal and turned from it,
+the reward, and what the plan at that step expected (the best score over its horizon after the
+first and the last iteration), how many iterations it ran and what it simulated. A plan whose
+best score falls step after step while the object is still held foresaw losing it.
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ import numpy as np
 
 from dexterity.data.convert import read_any_demonstration
 from dexterity.data.demonstration import expand_paths
-from dexterity.experiments.frontier import OUTCOMES, phase_costs
+from dexterity.experiments.frontier import OUTCOMES, phase_costs, pose_errors
 
 
 def _quartiles(values: list[float], digits: int = 0) -> str:
@@ -48,10 +55,31 @@ def _budget_shares(phases: list[dict]) -> str:
     return "/".join(f"{value:.0f}" for value in share)
 
 
+def print_steps(path: str) -> None:
+    """One episode's trace, a line per control step (the worst object's distance and rotation)."""
+    demo = read_any_demonstration(path)
+    distance, rotation = (error.max(axis=-1) for error in pose_errors(demo))
+    print(f"{path}: return {sum(demo.rewards):.2f}, solved {demo.solved}")
+    print("step     cm    rad  reward  success  plan's best score (first -> last iteration)  iterations  sim steps")
+    for t in range(len(demo.rewards)):
+        scores = np.asarray(demo.plan_best_scores[t]) if len(demo.plan_best_scores) > t else np.empty(0)
+        expected = f"{scores[0]:9.3f} -> {scores[-1]:9.3f}" if len(scores) else "-"
+        simulated = demo.plan_sim_steps[t] if len(demo.plan_sim_steps) > t else "-"
+        print(
+            f"{t:4d} {100 * distance[t]:6.1f} {rotation[t]:6.2f} {demo.rewards[t]:7.3f} {demo.success[t]:8.0f}"
+            f"  {expected:>43s}  {len(scores):10d}  {simulated:>9}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("groups", nargs="+", help="folders, files or quoted globs, one group each")
+    parser.add_argument("--steps", action="store_true", help="trace each given episode step by step")
     args = parser.parse_args(argv)
+    if args.steps:
+        for path in args.groups:
+            print_steps(path)
+        return 0
     print(
         f"{'group':60s} {'episodes':>8s} {'arrive':>6s} {'succeed':>7s}  arrival step  first success  between"
         "  rad at arrival  ever within 0.1 rad  steps within 1 cm  sim steps % transfer/precision/holding"

@@ -299,3 +299,16 @@ def test_the_script_plans_the_generalisation_tasks_with_budgets_per_50_steps(mon
     assert asked["per_50_steps"] is False
     with pytest.raises(SystemExit):  # the suite names its own tasks: asking for others too is a mistake
         script.main([*argv, "--generalisation", "--tasks", "EggHandOver-v0"])
+
+
+def test_phase_timing_traces_an_episode_step_by_step(scdm_data, capsys, load_script):
+    script = load_script("phase_timing")
+    assert script.main(["--steps", str(scdm_data / "prerun/EggHandOver-v0/failure_1.npz")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "solved False" in lines[0]
+    steps = [line.split() for line in lines[2:]]
+    assert [int(row[0]) for row in steps] == list(range(50))
+    # the last step as hand-computed from the spec above: 0.68 cm and 0.11 rad from the goal
+    assert steps[-1][1:3] == ["0.7", "0.11"]
+    # the authors' N_i 40 schedule: about 2.5 N_i = 100 iterations at the first step (spec)
+    assert steps[0][-2] == "100"

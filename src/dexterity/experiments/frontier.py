@@ -246,11 +246,22 @@ def _task(env_id: str):
 
 
 NEAR_GOAL = 0.05
+"""Metres from the goal position within which an object counts as arrived in the goal's hand."""
 OUTCOMES = ("solved", "turning", "placing", "dropped", "never arrived")
 """How an episode ends, from its last step: solved; every object within the success distance but
 one not turned to within the success angle; every object within :data:`NEAR_GOAL` but not the
 success distance; an object that had arrived and is farther than that again; never arrived."""
-"""Metres from the goal position within which an object counts as arrived in the goal's hand."""
+
+
+def pose_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
+    """Each step's distance (metres) and rotation (radians) of every object from its goal,
+    ``(steps, objects)`` each, by the environments' own success measure."""
+    from dexterity.envs.rewards import pose_distances
+    from dexterity.sim.state import state_slices
+
+    task = _task(demo.env_id)
+    qpos = np.asarray(demo.states)[:, state_slices(task.model)["qpos"]]
+    return pose_distances(task.achieved_goal(qpos), np.broadcast_to(demo.goal, (len(qpos), len(demo.goal))))
 
 
 def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
@@ -269,14 +280,8 @@ def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
     that never arrives. ``outcome`` is the episode's last step, one of :data:`OUTCOMES`: which of
     the phases an unsolved episode was still in when it ran out of steps.
     """
-    from dexterity.envs.rewards import pose_distances
-    from dexterity.sim.state import state_slices
-
     task = _task(demo.env_id)
-    qpos = np.asarray(demo.states)[:, state_slices(task.model)["qpos"]]
-    distance, rotation = pose_distances(
-        task.achieved_goal(qpos), np.broadcast_to(demo.goal, (len(qpos), len(demo.goal)))
-    )
+    distance, rotation = pose_errors(demo)
     arrived = np.flatnonzero(np.all(distance < NEAR_GOAL, axis=-1))
     worst_rotation = rotation.max(axis=-1)
     in_position = np.all(distance < task.pose_reward.pos_tolerance, axis=-1)
