@@ -71,6 +71,8 @@ def test_frontier_end_to_end_resumes_without_replanning(tmp_path, monkeypatch):
     assert [row["authors_success_rate"] for row in summary["rows"]] == [53 / 54] * 4  # the spec's table
     assert (tmp_path / "frontier.png").stat().st_size > 0
     assert "spline+knots=2+interpolation=linear" in format_points(points)
+    # two steps never bring the egg from hand to hand: every episode ends never having arrived
+    assert [line.split()[-1] for line in format_points(points).splitlines()[-4:]] == ["0/0/0/0/1"] * 4
 
     def must_not_plan(*args, **kwargs):
         raise AssertionError("a finished run was planned again")

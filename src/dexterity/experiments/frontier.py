@@ -360,6 +360,14 @@ def write_summary(out: Path, points: Sequence[Point]) -> dict:
     return summary
 
 
+def _ends(point: Point) -> str:
+    """How many of the point's episodes end in each of :data:`OUTCOMES`; "-" for a summary written
+    before episodes' outcomes were recorded."""
+    if not point.phases or any("outcome" not in phase for phase in point.phases):
+        return "-"
+    return "/".join(str(sum(phase["outcome"] == end for phase in point.phases)) for end in OUTCOMES)
+
+
 def format_points(points: Sequence[Point]) -> str:
     rows = []
     for p in points:
@@ -378,9 +386,11 @@ def format_points(points: Sequence[Point]) -> str:
                 "-" if goal is None else ("yes" if goal else "no"),
                 f"{np.mean(p.sim_steps):.3g}",
                 f"{np.median(p.seconds):.0f}",
+                _ends(p),
             ]
         )
-    header = ["task", "method", "budget", "solved", "95% CI", "return", "authors", "goal", "sim steps", "s/ep"]
+    header = ["task", "method", "budget", "solved", "95% CI", "return", "authors", "goal", "sim steps", "s/ep",
+              "ends " + "/".join(end.split()[0] for end in OUTCOMES)]  # fmt: skip
     return columns(header, rows)
 
 
