@@ -140,9 +140,9 @@ def test_the_planner_starts_uncoupled_and_couples_to_the_executed_action_from_th
         planner = Planner(config, engine, 10, np.random.default_rng(0))
         evaluate = planner._evaluate
 
-        def recording(snap, z, previous, has_previous):
+        def recording(snap, z, previous, has_previous, *steps):
             flags.append(has_previous.copy())
-            return evaluate(snap, z, previous, has_previous)
+            return evaluate(snap, z, previous, has_previous, *steps)
 
         planner._evaluate = recording
         planner.plan(snapshot, 0)

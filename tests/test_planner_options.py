@@ -61,6 +61,40 @@ def test_scaling_to_a_budget_changes_only_the_population():
     assert scaled.with_overrides(population=200, name="quick") == quick
 
 
+def test_lookahead_rolls_the_best_rows_out_again_and_chooses_by_the_longer_score():
+    seen = []
+
+    def reward(call, actions):
+        seen.append(actions.copy())
+        # over the horizon a positive first action dimension pays; past it a negative one does
+        return (1.0 if actions.shape[1] == 4 else -1.0) * actions[:, :, 0].mean(axis=1)
+
+    engine = ScriptedEngine(reward=reward)
+    action, stats = planner(engine, iterations=2, lookahead=3).plan(SNAPSHOT, 0)
+    short, long = seen[:2]
+    assert engine.rows == [40, 8, 40, 8]  # each iteration: the population, then twice its 4 elites
+    assert long.shape == (8, 4 + 3, NU) and stats.simulated_steps == 2 * (40 * 4 + 8 * 7)
+    # the rows looked ahead are the horizon's 8 best, their first 4 steps as they were rolled out
+    np.testing.assert_array_equal(np.sort(long[:, :4, 0].mean(axis=1)), np.sort(short[:, :, 0].mean(axis=1))[-8:])
+    # elites come from the longer score: the second population holds the first's 4 best by it, unchanged
+    second = seen[2]
+    for elite in long[np.argsort(long[:, :, 0].mean(axis=1))[:4], :4]:
+        assert any(np.array_equal(elite, row) for row in second)
+    # the executed action is the first of the sequence that scored best over the longer window
+    every_long = np.concatenate([long, seen[3]])
+    np.testing.assert_array_equal(action, every_long[np.argmin(every_long[:, :, 0].mean(axis=1)), 0])
+    assert not np.array_equal(action, short[np.argmax(short[:, :, 0].mean(axis=1)), 0])
+
+
+def test_a_lookahead_episode_simulates_its_nominal_budget():
+    config = preset("icem", horizon=2, lookahead=2, population=100, iterations=2, patience=0, stop_when_held=False,
+                    budget_bank=False)  # fmt: skip
+    demo = plan_episode("EggHandOver-v0", config, seed=0, episode_steps=5, progress=False, nthread=1)
+    assert sum(demo.plan_sim_steps) == config.nominal_sim_steps(5)
+    with pytest.raises(ValueError, match="horizon 2 and lookahead 4 is longer than the episode"):
+        plan_episode("EggHandOver-v0", config.with_overrides(lookahead=4), seed=0, episode_steps=5, progress=False)
+
+
 def test_patience_stops_a_plan_that_no_longer_improves():
     engine = ScriptedEngine()  # every sequence scores the same
     _, stats = planner(engine, iterations=10, patience=2).plan(SNAPSHOT, 0)
@@ -212,6 +246,8 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"keep_elites": 3, "carry_over": False}, "needs carry_over"),
         ({"keep_elites": 500}, "exceeds the elites"),
         ({"method": "mppi", "knots": 4}, "apply to TOPDM only"),
+        ({"lookahead": -1}, "lookahead must be non-negative"),
+        ({"method": "mppi", "lookahead": 5}, "apply to TOPDM only"),
     ],
 )
 def test_impossible_option_settings_are_refused_with_the_reason(settings, message):

@@ -26,23 +26,29 @@ CASES = [
     ("topdm-quick-egg/EggHandOver-v0_quick_seed0.npz", 2),
     ("ablation-egg/EggHandOver-v0_ablation-mod1+horizon=10+iterations=8+population=200_seed1.npz", 1),
     ("ablation-egg/EggHandOver-v0_mppi-kappa20+horizon=10+iterations=8+population=200_seed0.npz", 1),
+    # the sample-efficiency path too: icem's episodes stay what they were as options are added
+    ("frontier/EggCatchUnderarm-v0_icem@0.5M_seed0.npz", 2),
 ]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("name", "steps"), CASES)
-def test_earlier_demonstrations_are_replanned_bit_for_bit(name, steps):
+def test_earlier_demonstrations_are_replanned_to_their_last_bits(name, steps):
     demo = load_demonstration(RESULTS / name)
     fields = {f.name for f in dataclasses.fields(PlannerConfig)}
     config = PlannerConfig(**{k: v for k, v in demo.config.items() if k in fields})
     assert {**config.record(), "episode_steps": demo.config["episode_steps"]} == demo.config
     env = make_planning_env(demo.env_id)
     env.reset(seed=demo.seed)
-    np.testing.assert_array_equal(env.get_state().state, demo.initial_state)
+    # a MuJoCo release other than the one that planned the file settles the reset a few 1e-12 apart
+    np.testing.assert_allclose(env.get_state().state, demo.initial_state, rtol=0, atol=1e-9)
     with RolloutEngine(env.task, chunk=min(config.population, 1024), nthread=0) as engine:
         planner = Planner(config, engine, demo.config["episode_steps"], _planner_rng(demo.seed))
         for t in range(steps):
             state = demo.initial_state if t == 0 else demo.states[t - 1]
             action, stats = planner.plan(Snapshot(state, demo.goal, t), t)
-            np.testing.assert_array_equal(action, demo.actions[t])
+            # bit for bit on the MuJoCo release and CPU that planned the file; elsewhere their last bits
+            # differ (MPPI's weights follow the scores, coloured noise goes through the FFT), while a
+            # change to what is drawn or chosen would move an action by far more than 1e-12
+            np.testing.assert_allclose(action, demo.actions[t], rtol=0, atol=1e-12)
             assert stats.simulated_steps == demo.plan_sim_steps[t]

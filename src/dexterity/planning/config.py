@@ -76,6 +76,12 @@ class PlannerConfig:
     """sigma_n grows linearly along the horizon to (1 + this) times at its end (DIAL-MPC)."""
     explore_frac: float = 0.0
     """Fraction of perturbed sequences drawn wide (sigma_i, dense) instead of narrow (MuJoCo MPC)."""
+    lookahead: int = 0
+    """Steps past the horizon over which each iteration's most promising rows (twice the elites,
+    by their score over the horizon) are rolled out again; the elites, the best sequence and the
+    executed action are then chosen by the longer score. A catch whose egg rolls out of the palm
+    just after the horizon, which a 10-step plan cannot see, is then passed over, for the price of
+    a few long rollouts instead of a population of them."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
@@ -147,8 +153,8 @@ class PlannerConfig:
             problems.append(f"horizon_noise_growth must be non-negative, got {self.horizon_noise_growth}")
         if not 0.0 <= self.explore_frac <= 1.0:
             problems.append(f"explore_frac must lie in [0, 1], got {self.explore_frac}")
-        if self.patience < 0 or self.keep_elites < 0:
-            problems.append("patience and keep_elites must be non-negative")
+        if self.patience < 0 or self.keep_elites < 0 or self.lookahead < 0:
+            problems.append("patience, keep_elites and lookahead must be non-negative")
         if self.budget_bank and self.patience == 0:
             problems.append("budget_bank needs patience > 0: without it no plan stops early to save iterations")
         if self.method == "mppi" and self.uses_sample_efficiency_options:
@@ -184,8 +190,13 @@ class PlannerConfig:
         return dataclasses.replace(self, **overrides)
 
     def check_episode(self, episode_steps: int) -> None:
-        if self.horizon > episode_steps:
-            raise ValueError(f"horizon {self.horizon} is longer than the episode ({episode_steps} steps)")
+        if self.horizon + self.lookahead > episode_steps:
+            looked = f" and lookahead {self.lookahead}" if self.lookahead else ""
+            raise ValueError(f"horizon {self.horizon}{looked} is longer than the episode ({episode_steps} steps)")
+
+    def looked_ahead(self, rows: int, elites: int) -> int:
+        """Rows of a population of ``rows`` with ``elites`` elites rolled out again past the horizon."""
+        return min(2 * elites, rows) if self.lookahead else 0
 
     def population_at(self, initial: int, iteration: int) -> int:
         """Rows a population that started with ``initial`` rolls out at ``iteration`` (iCEM's decay),
@@ -200,10 +211,11 @@ class PlannerConfig:
         total = 0
         for t in range(episode_steps):
             parts = [self.population] if t == 0 or not carried else [carried, self.population - carried]
-            rows = sum(
-                self.population_at(p, i) for p in parts if p for i in range(self.iterations_at(t, episode_steps))
-            )
-            total += rows * self.horizon
+            for i in range(self.iterations_at(t, episode_steps)):
+                for p in filter(None, parts):
+                    rows = self.population_at(p, i)
+                    again = self.looked_ahead(rows, round(self.elite_frac * p))
+                    total += rows * self.horizon + again * (self.horizon + self.lookahead)
         return total
 
     def iterations_at(self, t: int, episode_steps: int) -> int:
@@ -226,6 +238,7 @@ SAMPLE_EFFICIENCY = (
     "elite_noise_floor",
     "horizon_noise_growth",
     "explore_frac",
+    "lookahead",
     "patience",
     "stop_when_held",
     "budget_bank",

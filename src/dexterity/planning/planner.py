@@ -81,10 +81,11 @@ class Planner:
         self.episode_steps = episode_steps
         self.rng = rng
         self.nu = engine.task.model.nu
-        self.knots = config.knots or config.horizon
+        self.length = config.horizon + config.lookahead  # steps a sequence holds: the horizon and its lookahead
+        self.knots = config.knots or self.length
         kind = config.interpolation if config.knots else "zero"  # one knot per step: a plain shift
-        self._expand = interpolation_matrix(self.knots, config.horizon, kind) if config.knots else None
-        self._shift, self._beyond = shift_matrix(self.knots, config.horizon, kind)
+        self._expand = interpolation_matrix(self.knots, self.length, kind) if config.knots else None
+        self._shift, self._beyond = shift_matrix(self.knots, self.length, kind)
         self._horizon_scale = 1.0 + config.horizon_noise_growth * np.linspace(0.0, 1.0, self.knots)[:, None]
         self.previous_best: np.ndarray | None = None  # (knots, nu) decision variables of the last plan's best
         self.previous_elites: np.ndarray | None = None  # (keep_elites, knots, nu) of the last plan's final population
@@ -135,10 +136,18 @@ class Planner:
         )
         return action, stats
 
-    def _evaluate(self, snapshot: Snapshot, z: np.ndarray, previous: np.ndarray, has_previous: np.ndarray):
+    def _evaluate(
+        self,
+        snapshot: Snapshot,
+        z: np.ndarray,
+        previous: np.ndarray,
+        has_previous: np.ndarray,
+        steps: int | None = None,
+    ):
+        """Rollouts of the first ``steps`` steps of ``z``'s sequences (all of them by default)."""
         # a cubic spline can overshoot its knots: actions stay in [-1, 1] like every other plan's
         means = z if self._expand is None else np.clip(np.einsum("hk,nku->nhu", self._expand, z), -1.0, 1.0)
-        actions = couple(means, previous, has_previous, self.config.beta)
+        actions = couple(means[:, :steps], previous, has_previous, self.config.beta)
         start = time.perf_counter()
         result = self.engine.rollout(snapshot, actions)
         self._rollout_seconds += time.perf_counter() - start
@@ -224,11 +233,21 @@ class Planner:
         best_score, best_row, history, stale = -np.inf, None, [], 0
         while True:
             z, previous, has_previous = (np.concatenate(parts) for parts in zip(*populations))
-            actions, row_scores, success = self._evaluate(snapshot, z, previous, has_previous)
-            top = int(np.argmax(row_scores))
+            actions, row_scores, success = self._evaluate(snapshot, z, previous, has_previous, c.horizon)
+            rows = np.arange(len(z))  # the row of z behind each entry of actions, row_scores and success
+            ranking = row_scores  # what the elites are chosen by, a score per row of z
+            if c.lookahead:
+                sizes = [len(part) for part, _, _ in populations]
+                rows, actions, row_scores, success = self._look_ahead(
+                    snapshot, z, previous, has_previous, row_scores, sizes, n_elites
+                )
+                ranking = np.full(len(z), -np.inf)  # rows not looked ahead rank below every row that was
+                ranking[rows] = row_scores
+            best = int(np.argmax(row_scores))
+            top = rows[best]
             stale += 1
-            if row_scores[top] > best_score:
-                best_score, best_row, stale = row_scores[top], (z[top].copy(), actions[top].copy(), success[top]), 0
+            if row_scores[best] > best_score:
+                best_score, best_row, stale = row_scores[best], (z[top].copy(), actions[best].copy(), success[best]), 0
             history.append(best_score)
             done = len(history)
             if c.patience and stale >= c.patience:
@@ -239,7 +258,7 @@ class Planner:
                 break
             offset, refilled = 0, []
             for (part_z, part_previous, part_has), initial, n_elite in zip(populations, initial_sizes, n_elites):
-                part_scores = row_scores[offset : offset + len(part_z)]
+                part_scores = ranking[offset : offset + len(part_z)]
                 offset += len(part_z)
                 elites = np.argsort(-part_scores, kind="stable")[:n_elite]
                 copies = np.resize(elites, c.population_at(initial, done))
@@ -253,9 +272,21 @@ class Planner:
         if c.budget_bank:
             self.bank += iterations - len(history)
         if c.keep_elites:
-            self.previous_elites = z[np.argsort(-row_scores, kind="stable")[: c.keep_elites]].copy()
+            self.previous_elites = z[np.argsort(-ranking, kind="stable")[: c.keep_elites]].copy()
         best_z, best_actions, _ = best_row
         return best_actions[0].copy(), best_z, np.array(history)
+
+    def _look_ahead(self, snapshot, z, previous, has_previous, scores_over_horizon, sizes, n_elites):
+        """The rows of ``z`` worth a longer look (each part's best ``2 x elites`` over the horizon),
+        rolled out over the horizon and the lookahead: ``(rows, actions, scores, success)``."""
+        rows, start = [], 0
+        for size, n_elite in zip(sizes, n_elites):
+            order = np.argsort(-scores_over_horizon[start : start + size], kind="stable")
+            rows.append(start + order[: self.config.looked_ahead(size, n_elite)])
+            start += size
+        rows = np.concatenate(rows)
+        actions, scores, success = self._evaluate(snapshot, z[rows], previous[rows], has_previous[rows])
+        return rows, actions, scores, success
 
     def _mppi(self, snapshot: Snapshot, iterations: int):
         c = self.config
