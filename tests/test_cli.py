@@ -448,20 +448,23 @@ def test_a_signalled_plan_resumes_to_the_uninterrupted_demonstration(uninterrupt
     command = [sys.executable, "-c", HELD_AT_STEP_4, "plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(tmp_path)]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 300  # generous: only a broken run takes this long
+        # a hang detector, not a timing test: at nice 19 beside two planning runs a healthy run
+        # took over 300 s to exit here (it takes 20 s on an idle machine)
+        patience = 1800
+        deadline = time.monotonic() + patience
         steps = 0
         while steps < 4:
             if process.poll() is not None:
                 raise AssertionError(f"the run ended before step 4:\n{process.communicate()[1]}")
             if time.monotonic() > deadline:
-                raise AssertionError(f"no checkpoint of 4 steps after 300 s (last seen: {steps} steps)")
+                raise AssertionError(f"no checkpoint of 4 steps after {patience} s (last seen: {steps} steps)")
             time.sleep(0.05)
             try:
                 steps = load_demonstration(checkpoint).steps if checkpoint.exists() else 0
             except DemonstrationError:
                 pass  # written atomically, so never half-written; retried all the same
         process.send_signal(getattr(signal, sig))
-        process.communicate(timeout=300)  # as generous as the deadline above: a starved run still exits
+        process.communicate(timeout=patience)  # as generous as the deadline above: a starved run still exits
     finally:
         if process.poll() is None:
             process.kill()
