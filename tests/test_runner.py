@@ -82,6 +82,25 @@ def test_checkpoint_of_another_run_is_refused(tmp_path):
         )
 
 
+@pytest.mark.parametrize(("shift", "accepted"), [(3e-12, True), (1e-3, False)])
+def test_a_checkpoint_settled_by_another_mujoco_release_resumes_and_one_from_another_state_does_not(
+    tmp_path, monkeypatch, shift, accepted
+):
+    import dataclasses
+
+    checkpoint = tmp_path / "run.npz"
+    first = plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
+    # MuJoCo 4.1 settles the reset of files planned on 4.0.1 up to 3e-12 apart (the preset regression)
+    dataclasses.replace(first, initial_state=first.initial_state + shift).save(checkpoint)
+    monkeypatch.setattr(planner_module.Planner, "plan", lambda *args: pytest.fail("a finished run planned again"))
+    if accepted:
+        again = plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
+        np.testing.assert_array_equal(again.actions, first.actions)
+    else:
+        with pytest.raises(DemonstrationError, match="another state than this seed's reset"):
+            plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
+
+
 def test_finished_checkpoint_returns_without_planning(tmp_path, monkeypatch):
     checkpoint = tmp_path / "run.npz"
     first = plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
