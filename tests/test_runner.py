@@ -101,6 +101,31 @@ def test_a_checkpoint_settled_by_another_mujoco_release_resumes_and_one_from_ano
             plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
 
 
+def test_a_run_resumed_under_other_libraries_records_them_from_the_step_it_resumed_at(tmp_path, monkeypatch):
+    checkpoint = tmp_path / "run.npz"
+    original_plan = planner_module.Planner.plan
+
+    def interrupt_at_step_1(self, snapshot, t):
+        if t == 1:
+            raise KeyboardInterrupt
+        return original_plan(self, snapshot, t)
+
+    monkeypatch.setattr(planner_module.Planner, "plan", interrupt_at_step_1)
+    with pytest.raises(KeyboardInterrupt):
+        plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
+    monkeypatch.setattr(planner_module.Planner, "plan", original_plan)
+    stored = load_demonstration(checkpoint)
+    real = stored.versions["mujoco"]
+    stored.versions["mujoco"] = "4.0.1-older"  # as if planned so far by another release
+    stored.save(checkpoint)
+    done = plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
+    assert done.versions["mujoco"] == "4.0.1-older" and done.versions["from step 1"] == {"mujoco": real}
+    assert load_demonstration(checkpoint).versions == done.versions
+    # resumed under the same libraries, a run's versions stay as they were
+    again = plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
+    assert again.versions == done.versions
+
+
 def test_finished_checkpoint_returns_without_planning(tmp_path, monkeypatch):
     checkpoint = tmp_path / "run.npz"
     first = plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)

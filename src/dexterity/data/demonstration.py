@@ -23,7 +23,8 @@ plan_iterations     (T,)             iterations per step (split ``plan_best_scor
 plan_seconds        (T,)             wall time of each step's planning
 plan_sim_steps      (T,)             environment steps simulated for each step's plan
 layout              (4,)             nq, nv, nu, nstate of the model (checked on load)
-config, versions    ()               JSON: planner configuration; library versions
+config, versions    ()               JSON: planner configuration; library versions (a run resumed
+                                     under others adds them as ``"from step N": {name: version}``)
 checkpoint_planner  ()               optional, a planner's resume state, JSON: ``previous_action``
                                      (nu numbers), ``rng`` (NumPy bit-generator state),
                                      ``has_best``, ``has_elites``, ``bank`` (banked iterations)

@@ -68,9 +68,13 @@ def _plan_episode(env_id, config, seed, steps, checkpoint, nthread, progress) ->
     env, demo, engine, planner = start_run(env_id, config, seed, steps, nthread)
     try:
         if checkpoint is not None and Path(checkpoint).exists():
-            demo = resume_run(Path(checkpoint), demo, planner)
+            fresh = demo
+            demo = resume_run(Path(checkpoint), fresh, planner)
             if demo.steps:
                 env.set_state(Snapshot(demo.states[-1], demo.goal, demo.steps))
+            changed = {name: v for name, v in fresh.versions.items() if demo.versions.get(name) != v}
+            if changed and demo.steps < steps:  # the rest is planned by other libraries: the file says so
+                demo.versions = {**demo.versions, f"from step {demo.steps}": changed}
         _plan_steps(env, planner, demo, steps, checkpoint, progress)
     finally:
         engine.close()
