@@ -446,11 +446,18 @@ def test_a_signalled_plan_resumes_to_the_uninterrupted_demonstration(uninterrupt
 
     checkpoint = tmp_path / BLOCK_RUN
     command = [sys.executable, "-c", HELD_AT_STEP_4, "plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(tmp_path)]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    # SIGINT as a terminal's Ctrl-C delivers it: a test suite started in the background (nohup, `&`)
+    # has SIGINT ignored, the child would inherit that, and Python would then never raise
+    # KeyboardInterrupt (the cause of this test's hangs beside planning runs, not starvation)
+    def default_sigint() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    process = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint
+    )
     try:
-        # a hang detector, not a timing test: at nice 19 beside two planning runs a healthy run
-        # took over 300 s to exit here (it takes 20 s on an idle machine)
-        patience = 1800
+        patience = 300  # a hang detector, not a timing test: the run takes some 20 s
         deadline = time.monotonic() + patience
         steps = 0
         while steps < 4:
