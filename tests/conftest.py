@@ -9,10 +9,11 @@ fixture, which skips it with that place as the reason when the data is absent.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
 
@@ -55,6 +56,28 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
 
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+@pytest.fixture
+def ctrl_c_at_step(monkeypatch) -> Callable[[int], contextlib.AbstractContextManager]:
+    """``with ctrl_c_at_step(3): plan(...)``: planning is interrupted as by Ctrl-C when it reaches
+    control step 3 (a KeyboardInterrupt, which the block must raise), and plans normally after it."""
+    from dexterity.planning.planner import Planner
+
+    plan = Planner.plan
+
+    @contextlib.contextmanager
+    def interrupted_at(step: int) -> Iterator[None]:
+        def plan_until_step(self, snapshot, t):
+            if t == step:
+                raise KeyboardInterrupt  # Ctrl-C in the middle of planning this step
+            return plan(self, snapshot, t)
+
+        with monkeypatch.context() as patch, pytest.raises(KeyboardInterrupt):
+            patch.setattr(Planner, "plan", plan_until_step)
+            yield
+
+    return interrupted_at
 
 
 @pytest.fixture

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from dexterity.data.demonstration import DemonstrationError, load_demonstration
-from dexterity.planning import planner as planner_module
 from dexterity.planning.config import preset
 from dexterity.planning.runner import plan_episode
 
@@ -17,22 +16,13 @@ LEAN = preset("spline", horizon=3, knots=3, population=40, iterations=2, patienc
 STEPS = 4
 
 
-def test_a_run_with_kept_elites_and_a_bank_resumes_to_the_same_demonstration(tmp_path, monkeypatch):
+def test_a_run_with_kept_elites_and_a_bank_resumes_to_the_same_demonstration(tmp_path, ctrl_c_at_step):
     uninterrupted = plan_episode("EggCatchOverarm-v0", LEAN, seed=1, episode_steps=STEPS, progress=False, nthread=1)
     checkpoint = tmp_path / "run.npz"
-    original = planner_module.Planner.plan
-
-    def interrupt_at_step_2(self, snapshot, t):
-        if t == 2:
-            raise KeyboardInterrupt
-        return original(self, snapshot, t)
-
-    monkeypatch.setattr(planner_module.Planner, "plan", interrupt_at_step_2)
-    with pytest.raises(KeyboardInterrupt):
+    with ctrl_c_at_step(2):
         plan_episode("EggCatchOverarm-v0", LEAN, 1, STEPS, checkpoint, nthread=1, progress=False)
     partial = load_demonstration(checkpoint)
     assert partial.steps == 2 and partial.checkpoint["checkpoint_previous_elites"].shape == (LEAN.keep_elites, 3, 52)
-    monkeypatch.setattr(planner_module.Planner, "plan", original)
     resumed = plan_episode("EggCatchOverarm-v0", LEAN, 1, STEPS, checkpoint, nthread=1, progress=False)
     np.testing.assert_array_equal(resumed.actions, uninterrupted.actions)
     np.testing.assert_array_equal(resumed.plan_sim_steps, uninterrupted.plan_sim_steps)

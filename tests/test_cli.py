@@ -414,24 +414,14 @@ def same_steps(a, b) -> None:
 
 
 def test_ctrl_c_in_plan_leaves_a_checkpoint_that_resumes_to_the_uninterrupted_demonstration(
-    uninterrupted_block, tmp_path, monkeypatch
+    uninterrupted_block, tmp_path, ctrl_c_at_step
 ):
     from dexterity.cli import main
     from dexterity.data.demonstration import load_demonstration
-    from dexterity.planning.planner import Planner
 
-    original_plan = Planner.plan
-
-    def interrupt_at_step_3(self, snapshot, t):
-        if t == 3:
-            raise KeyboardInterrupt  # Ctrl-C in the middle of planning step 3
-        return original_plan(self, snapshot, t)
-
-    monkeypatch.setattr(Planner, "plan", interrupt_at_step_3)
-    with pytest.raises(KeyboardInterrupt):
+    with ctrl_c_at_step(3):
         main(["plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(tmp_path)])
     assert load_demonstration(tmp_path / BLOCK_RUN).steps == 3  # steps 0, 1 and 2
-    monkeypatch.setattr(Planner, "plan", original_plan)
     main(["plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(tmp_path)])
     same_steps(load_demonstration(tmp_path / BLOCK_RUN), uninterrupted_block)
 

@@ -44,21 +44,12 @@ def test_same_seed_same_demonstration():
     same_demonstration(a, b)
 
 
-def test_interrupted_run_resumes_to_the_same_demonstration(tmp_path, monkeypatch):
+def test_interrupted_run_resumes_to_the_same_demonstration(tmp_path, ctrl_c_at_step):
     uninterrupted = plan_episode("PenCatchUnderarm-v0", TINY, seed=2, episode_steps=STEPS, progress=False)
     checkpoint = tmp_path / "run.npz"
-    original_plan = planner_module.Planner.plan
-
-    def interrupt_at_step_2(self, snapshot, t):
-        if t == 2:
-            raise KeyboardInterrupt  # Ctrl-C in the middle of planning
-        return original_plan(self, snapshot, t)
-
-    monkeypatch.setattr(planner_module.Planner, "plan", interrupt_at_step_2)
-    with pytest.raises(KeyboardInterrupt):
+    with ctrl_c_at_step(2):
         plan_episode("PenCatchUnderarm-v0", TINY, seed=2, episode_steps=STEPS, checkpoint=checkpoint, progress=False)
     assert load_demonstration(checkpoint).steps == 2  # a valid checkpoint was left behind
-    monkeypatch.setattr(planner_module.Planner, "plan", original_plan)
     resumed = plan_episode(
         "PenCatchUnderarm-v0", TINY, seed=2, episode_steps=STEPS, checkpoint=checkpoint, progress=False
     )
@@ -101,19 +92,10 @@ def test_a_checkpoint_settled_by_another_mujoco_release_resumes_and_one_from_ano
             plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
 
 
-def test_a_run_resumed_under_other_libraries_records_them_from_the_step_it_resumed_at(tmp_path, monkeypatch):
+def test_a_run_resumed_under_other_libraries_records_them_from_the_step_it_resumed_at(tmp_path, ctrl_c_at_step):
     checkpoint = tmp_path / "run.npz"
-    original_plan = planner_module.Planner.plan
-
-    def interrupt_at_step_1(self, snapshot, t):
-        if t == 1:
-            raise KeyboardInterrupt
-        return original_plan(self, snapshot, t)
-
-    monkeypatch.setattr(planner_module.Planner, "plan", interrupt_at_step_1)
-    with pytest.raises(KeyboardInterrupt):
+    with ctrl_c_at_step(1):
         plan_episode("EggHandOver-v0", TINY, seed=0, episode_steps=2, checkpoint=checkpoint, progress=False)
-    monkeypatch.setattr(planner_module.Planner, "plan", original_plan)
     stored = load_demonstration(checkpoint)
     real = stored.versions["mujoco"]
     stored.versions["mujoco"] = "4.0.1-older"  # as if planned so far by another release
