@@ -58,7 +58,7 @@ class PoseReward:
     def evaluate(self, achieved: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(reward, success)`` from one computation of the distances."""
         d_pos, d_rot = pose_distances(achieved, desired)
-        success = np.all((d_pos < self.pos_tolerance) & (d_rot < self.rot_tolerance), axis=-1).astype(np.float64)
+        success = self.succeeded(d_pos, d_rot).astype(np.float64)
         if self.reward_type == "sparse":
             return success - 1.0, success
         reward = np.sum(np.exp(-self.scale * (self.pos_weight * d_pos + d_rot)), axis=-1)
@@ -66,6 +66,10 @@ class PoseReward:
             dropped = np.any(split_poses(achieved)[..., 2] < self.floor_z, axis=-1)
             reward = np.where(dropped, 0.0, reward)
         return reward, success
+
+    def succeeded(self, d_pos: np.ndarray, d_rot: np.ndarray) -> np.ndarray:
+        """The success test on distances already computed (``(..., objects)``): every object within both."""
+        return np.all((d_pos < self.pos_tolerance) & (d_rot < self.rot_tolerance), axis=-1)
 
     def success(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
         return self.evaluate(achieved, desired)[1]

@@ -287,7 +287,7 @@ def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
     in_position = np.all(distance < task.pose_reward.pos_tolerance, axis=-1)
     solved = np.flatnonzero(np.asarray(demo.success) == 1.0)
     steps = np.asarray(demo.plan_sim_steps, dtype=float)
-    if in_position[-1] and np.all(rotation[-1] < task.pose_reward.rot_tolerance):
+    if task.pose_reward.succeeded(distance[-1], rotation[-1]):
         outcome = "solved"
     elif not len(arrived):
         outcome = "never arrived"
