@@ -33,7 +33,7 @@ import numpy as np
 
 from dexterity.data.convert import read_any_demonstration
 from dexterity.data.demonstration import expand_paths
-from dexterity.experiments.frontier import OUTCOMES, phase_costs, pose_errors
+from dexterity.experiments.frontier import OUTCOMES, outcome_counts, phase_costs, pose_errors
 
 
 def _quartiles(values: list[float], digits: int = 0) -> str:
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         turned = [p["rotation_at_arrival"] for p in phases if p["rotation_at_arrival"] is not None]
         in_position = [p["steps_in_position"] for p in phases if p["steps_in_position"] is not None]
         shares = _budget_shares(phases)
-        ends = "/".join(str(sum(p["outcome"] == outcome for p in phases)) for outcome in OUTCOMES)
+        ends = outcome_counts(phases)
         turned_later = sum(p["best_rotation_after_arrival"] < 0.1 for p in phases if p["arrived_at_step"] is not None)
         print(
             f"{group[-60:]:60s} {len(phases):8d} {len(arrived):6d} {len(solved):7d}  {_quartiles(arrived):>12s}"

@@ -360,12 +360,12 @@ def write_summary(out: Path, points: Sequence[Point]) -> dict:
     return summary
 
 
-def _ends(point: Point) -> str:
-    """How many of the point's episodes end in each of :data:`OUTCOMES`; "-" for a summary written
-    before episodes' outcomes were recorded."""
-    if not point.phases or any("outcome" not in phase for phase in point.phases):
+def outcome_counts(phases: Sequence[dict]) -> str:
+    """How many of these episodes' :func:`phase_costs` end in each of :data:`OUTCOMES`, as
+    ``"6/1/2/0/1"``; "-" for a summary written before episodes' outcomes were recorded."""
+    if not phases or any("outcome" not in phase for phase in phases):
         return "-"
-    return "/".join(str(sum(phase["outcome"] == end for phase in point.phases)) for end in OUTCOMES)
+    return "/".join(str(sum(phase["outcome"] == end for phase in phases)) for end in OUTCOMES)
 
 
 def format_points(points: Sequence[Point]) -> str:
@@ -386,7 +386,7 @@ def format_points(points: Sequence[Point]) -> str:
                 "-" if goal is None else ("yes" if goal else "no"),
                 f"{np.mean(p.sim_steps):.3g}",
                 f"{np.median(p.seconds):.0f}",
-                _ends(p),
+                outcome_counts(p.phases),
             ]
         )
     header = ["task", "method", "budget", "solved", "95% CI", "return", "authors", "goal", "sim steps", "s/ep",
