@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dexterity.planning.config import PRESETS, SAMPLE_EFFICIENCY, PlannerConfig, preset, scaled_to_budget
-from dexterity.planning.planner import Planner
+from dexterity.planning.planner import Planner, scores
 from dexterity.planning.runner import plan_episode
 from dexterity.sim.rollout import RolloutResult
 from dexterity.sim.state import Snapshot
@@ -93,6 +93,34 @@ def test_a_lookahead_episode_simulates_its_nominal_budget():
     assert sum(demo.plan_sim_steps) == config.nominal_sim_steps(5)
     with pytest.raises(ValueError, match="horizon 2 and lookahead 4 is longer than the episode"):
         plan_episode("EggHandOver-v0", config.with_overrides(lookahead=4), seed=0, episode_steps=5, progress=False)
+
+
+def test_log_rewards_rank_far_rollouts_by_their_distance_and_add_exactly_the_weighted_exponent():
+    # two rollouts 30 cm from the goal over 3 steps, one turned 0.2 rad from it, one 2.0 rad
+    exponents = np.array([[20 * 0.3 + 0.2] * 3, [20 * 0.3 + 2.0] * 3])
+    rewards, success, live = np.exp(-exponents), np.zeros((2, 3)), np.zeros(2, dtype=bool)
+    paper = scores(rewards, success, live, preset("paper", horizon=3))
+    assert paper[0] - paper[1] < 0.01  # e^-6.2 against e^-8: the reward barely tells them apart
+    weighted = scores(rewards, success, live, preset("paper", horizon=3, log_reward_weight=0.1))
+    np.testing.assert_allclose(weighted, [3 * np.exp(-6.2) - 0.1 * 3 * 6.2, 3 * np.exp(-8.0) - 0.1 * 3 * 8.0])
+    assert weighted[0] - weighted[1] == pytest.approx(0.1 * 3 * 1.8 + paper[0] - paper[1])
+    # a diverged row (its rewards meaningless, here NaN) still scores -inf, and raises nothing
+    rewards[1] = np.nan
+    diverged = np.array([False, True])
+    assert scores(rewards, success, diverged, preset("paper", horizon=3, log_reward_weight=0.1))[1] == -np.inf
+
+
+@pytest.mark.parametrize("reward", [0.0, -1.0])
+def test_log_rewards_refuse_rewards_that_have_no_log(reward):
+    rewards = np.array([[0.5, reward, 0.5]])
+    with pytest.raises(ValueError, match=f"needs positive rewards .* reach {reward:g}"):
+        scores(rewards, np.zeros((1, 3)), np.array([False]), preset("paper", horizon=3, log_reward_weight=0.1))
+
+
+def test_a_pen_spin_plan_with_log_rewards_is_refused_with_the_reason():
+    config = preset("quick", horizon=2, population=20, iterations=1, log_reward_weight=0.1)
+    with pytest.raises(ValueError, match="needs positive rewards"):
+        plan_episode("PenSpin-v0", config, seed=0, episode_steps=2, progress=False, nthread=1)
 
 
 def test_patience_stops_a_plan_that_no_longer_improves():
@@ -247,6 +275,8 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"keep_elites": 500}, "exceeds the elites"),
         ({"method": "mppi", "knots": 4}, "apply to TOPDM only"),
         ({"lookahead": -1}, "lookahead must be non-negative"),
+        ({"log_reward_weight": -0.1}, "log_reward_weight must be non-negative"),
+        ({"method": "mppi", "log_reward_weight": 0.1}, "apply to TOPDM only"),
         ({"method": "mppi", "lookahead": 5}, "apply to TOPDM only"),
     ],
 )

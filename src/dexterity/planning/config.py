@@ -82,6 +82,14 @@ class PlannerConfig:
     executed action are then chosen by the longer score. A catch whose egg rolls out of the palm
     just after the horizon, which a 10-step plan cannot see, is then passed over, for the price of
     a few long rollouts instead of a population of them."""
+    log_reward_weight: float = 0.0
+    """Adds this times the sum of log rewards to a rollout's score. A pose reward
+    ``exp(-k (m d_pos + d_rot))`` is about 0 wherever the object is far from its goal, so the
+    paper's score cannot tell a throw that lands the object turned from one that lands it at the
+    wrong angle until it has landed; its log, ``-k (m d_pos + d_rot)``, is the weighted distance
+    itself (a residual cost, as MuJoCo MPC's), which ranks the far rollouts by how close and how
+    well turned they bring the object. Near the goal the reward's own term still decides when the
+    weight is small. Needs positive rewards (the dense pose rewards; not sparse or pen-spin)."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
@@ -153,6 +161,8 @@ class PlannerConfig:
             problems.append(f"horizon_noise_growth must be non-negative, got {self.horizon_noise_growth}")
         if not 0.0 <= self.explore_frac <= 1.0:
             problems.append(f"explore_frac must lie in [0, 1], got {self.explore_frac}")
+        if self.log_reward_weight < 0:
+            problems.append(f"log_reward_weight must be non-negative, got {self.log_reward_weight}")
         if self.patience < 0 or self.keep_elites < 0 or self.lookahead < 0:
             problems.append("patience, keep_elites and lookahead must be non-negative")
         if self.budget_bank and self.patience == 0:
@@ -239,6 +249,7 @@ SAMPLE_EFFICIENCY = (
     "horizon_noise_growth",
     "explore_frac",
     "lookahead",
+    "log_reward_weight",
     "patience",
     "stop_when_held",
     "budget_bank",

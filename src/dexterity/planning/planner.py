@@ -51,7 +51,7 @@ def scores(
     config: PlannerConfig,
     terminated: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``sum_j r_j s_j (+ sum_j success_j s_{tau-1-j})``; diverged rows score -inf.
+    """``sum_j r_j s_j (+ sum_j success_j s_{tau-1-j}) (+ w sum_j log(r_j) s_j)``; diverged rows score -inf.
 
     With ``mask_after_termination``, a row's rewards after its first terminating step count 0.
     """
@@ -60,9 +60,22 @@ def scores(
         alive_before = np.cumprod(np.concatenate([np.ones_like(terminated[:, :1]), 1 - terminated[:, :-1]], 1), 1)
         rewards = rewards * alive_before
     total = rewards @ weights
+    if config.log_reward_weight:
+        total = total + config.log_reward_weight * (log_rewards(rewards, diverged) @ weights)
     if config.success_bonus:
         total = total + success @ weights[::-1]
     return np.where(diverged, -np.inf, total)
+
+
+def log_rewards(rewards: np.ndarray, diverged: np.ndarray) -> np.ndarray:
+    """``log r`` of every step of the rows that did not diverge (their rows are scored -inf anyway)."""
+    live = rewards[~diverged]
+    if live.size and not np.all(live > 0):
+        raise ValueError(
+            f"log_reward_weight needs positive rewards (a dense pose reward), but this task's rewards reach"
+            f" {live.min():g}: plan it with log_reward_weight 0"
+        )
+    return np.log(np.where(diverged[:, None], 1.0, rewards))
 
 
 class Planner:
