@@ -95,6 +95,33 @@ def test_a_lookahead_episode_simulates_its_nominal_budget():
         plan_episode("EggHandOver-v0", config.with_overrides(lookahead=4), seed=0, episode_steps=5, progress=False)
 
 
+def test_a_shrinking_horizon_rolls_out_only_the_steps_left_and_skips_a_lookahead_past_the_end():
+    lengths = []
+    engine = ScriptedEngine(reward=lambda call, actions: lengths.append(actions.shape[1]) or 0.0)
+    shrinking = planner(engine, iterations=1, lookahead=3, shrink_horizon=True)  # horizon 4 of a 10-step episode
+    for t in (0, 5, 6, 8, 9):
+        shrinking.plan(SNAPSHOT, t)
+    # t=5: 5 steps left, the horizon's 4 and 1 of the lookahead; from t=6 nothing is left to look ahead to
+    assert lengths == [4, 7, 4, 5, 4, 2, 1]
+    assert engine.rows == [40, 8, 40, 8, 40, 40, 40]
+    kept = []
+    planner(ScriptedEngine(reward=lambda call, actions: kept.append(actions.shape[1]) or 0.0), iterations=1).plan(
+        SNAPSHOT, 9
+    )
+    assert kept == [4]  # off by default: the paper's planner rolls out its whole horizon to the end
+
+
+def test_a_shrinking_horizon_saves_the_steps_past_the_episode_end_from_the_nominal_budget():
+    config = preset("paper", iterations=1, schedule="constant", carry_over=False)  # horizon 20, 1000 rollouts
+    assert config.nominal_sim_steps(50) == 1000 * 20 * 50
+    # the last 20 control steps roll out 20, 19, ..., 1 steps: 30 x 20 + 210 = 810 per row
+    assert config.with_overrides(shrink_horizon=True).nominal_sim_steps(50) == 1000 * 810
+    demo_config = preset("icem", horizon=3, lookahead=2, shrink_horizon=True, population=100, iterations=2,
+                         patience=0, stop_when_held=False, budget_bank=False)  # fmt: skip
+    demo = plan_episode("EggHandOver-v0", demo_config, seed=0, episode_steps=5, progress=False, nthread=1)
+    assert sum(demo.plan_sim_steps) == demo_config.nominal_sim_steps(5)
+
+
 def test_log_rewards_rank_far_rollouts_by_their_distance_and_add_exactly_the_weighted_exponent():
     # two rollouts 30 cm from the goal over 3 steps, one turned 0.2 rad from it, one 2.0 rad
     exponents = np.array([[20 * 0.3 + 0.2] * 3, [20 * 0.3 + 2.0] * 3])
@@ -276,6 +303,7 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"method": "mppi", "knots": 4}, "apply to TOPDM only"),
         ({"lookahead": -1}, "lookahead must be non-negative"),
         ({"log_reward_weight": -0.1}, "log_reward_weight must be non-negative"),
+        ({"method": "mppi", "shrink_horizon": True}, "apply to TOPDM only"),
         ({"method": "mppi", "log_reward_weight": 0.1}, "apply to TOPDM only"),
         ({"method": "mppi", "lookahead": 5}, "apply to TOPDM only"),
     ],

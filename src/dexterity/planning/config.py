@@ -82,6 +82,10 @@ class PlannerConfig:
     executed action are then chosen by the longer score. A catch whose egg rolls out of the palm
     just after the horizon, which a 10-step plan cannot see, is then passed over, for the price of
     a few long rollouts instead of a population of them."""
+    shrink_horizon: bool = False
+    """Plans near the episode's end roll out only the steps left in it (shrinking-horizon MPC):
+    the paper's planner keeps optimising, and paying for, steps after the time limit that no
+    return counts, which is a fifth of a 20-step horizon's rollouts over a 50-step episode."""
     log_reward_weight: float = 0.0
     """Adds this times the sum of log rewards to a rollout's score. A pose reward
     ``exp(-k (m d_pos + d_rot))`` is about 0 wherever the object is far from its goal, so the
@@ -220,13 +224,22 @@ class PlannerConfig:
         carried = round(self.carry_frac * self.population) if self.carry_over else 0
         total = 0
         for t in range(episode_steps):
+            steps, long = self.rollout_steps(t, episode_steps)
             parts = [self.population] if t == 0 or not carried else [carried, self.population - carried]
             for i in range(self.iterations_at(t, episode_steps)):
                 for p in filter(None, parts):
                     rows = self.population_at(p, i)
-                    again = self.looked_ahead(rows, round(self.elite_frac * p))
-                    total += rows * self.horizon + again * (self.horizon + self.lookahead)
+                    again = self.looked_ahead(rows, round(self.elite_frac * p)) if long > steps else 0
+                    total += rows * steps + again * long
         return total
+
+    def rollout_steps(self, t: int, episode_steps: int) -> tuple[int, int]:
+        """Steps rolled out at control step ``t``: over the horizon, and with the lookahead."""
+        steps, long = self.horizon, self.horizon + self.lookahead
+        if self.shrink_horizon:
+            left = episode_steps - t
+            steps, long = min(steps, left), min(long, left)
+        return steps, long
 
     def iterations_at(self, t: int, episode_steps: int) -> int:
         """N_i(t): the public code's linear schedule, or the constant N_i."""
@@ -249,6 +262,7 @@ SAMPLE_EFFICIENCY = (
     "horizon_noise_growth",
     "explore_frac",
     "lookahead",
+    "shrink_horizon",
     "log_reward_weight",
     "patience",
     "stop_when_held",

@@ -134,7 +134,9 @@ class Planner:
         self._simulated = 0
         iterations = self.config.iterations_at(t, self.episode_steps)
         if self.config.method == "topdm":
-            action, best_z, best_scores = self._topdm(snapshot, iterations)
+            action, best_z, best_scores = self._topdm(
+                snapshot, iterations, *self.config.rollout_steps(t, self.episode_steps)
+            )
         else:
             action, best_z, best_scores = self._mppi(snapshot, iterations)
         self.previous_best = best_z
@@ -237,7 +239,8 @@ class Planner:
         out[start:, ~self._beyond] = self._perturb(out[start:, ~self._beyond], 0, ~self._beyond)
         return out
 
-    def _topdm(self, snapshot: Snapshot, iterations: int):
+    def _topdm(self, snapshot: Snapshot, iterations: int, steps: int, long: int):
+        """One control step's search, rolling out ``steps`` steps, ``long`` for the rows looked ahead."""
         c = self.config
         populations = self._initial_populations()
         initial_sizes = [len(z) for z, _, _ in populations]
@@ -246,13 +249,13 @@ class Planner:
         best_score, best_row, history, stale = -np.inf, None, [], 0
         while True:
             z, previous, has_previous = (np.concatenate(parts) for parts in zip(*populations))
-            actions, row_scores, success = self._evaluate(snapshot, z, previous, has_previous, c.horizon)
+            actions, row_scores, success = self._evaluate(snapshot, z, previous, has_previous, steps)
             rows = np.arange(len(z))  # the row of z behind each entry of actions, row_scores and success
             ranking = row_scores  # what the elites are chosen by, a score per row of z
-            if c.lookahead:
+            if long > steps:
                 sizes = [len(part) for part, _, _ in populations]
                 rows, actions, row_scores, success = self._look_ahead(
-                    snapshot, z, previous, has_previous, row_scores, sizes, n_elites
+                    snapshot, z, previous, has_previous, row_scores, sizes, n_elites, long
                 )
                 ranking = np.full(len(z), -np.inf)  # rows not looked ahead rank below every row that was
                 ranking[rows] = row_scores
@@ -289,16 +292,16 @@ class Planner:
         best_z, best_actions, _ = best_row
         return best_actions[0].copy(), best_z, np.array(history)
 
-    def _look_ahead(self, snapshot, z, previous, has_previous, scores_over_horizon, sizes, n_elites):
+    def _look_ahead(self, snapshot, z, previous, has_previous, scores_over_horizon, sizes, n_elites, steps):
         """The rows of ``z`` worth a longer look (each part's best ``2 x elites`` over the horizon),
-        rolled out over the horizon and the lookahead: ``(rows, actions, scores, success)``."""
+        rolled out for ``steps``, the horizon and the lookahead: ``(rows, actions, scores, success)``."""
         rows, start = [], 0
         for size, n_elite in zip(sizes, n_elites):
             order = np.argsort(-scores_over_horizon[start : start + size], kind="stable")
             rows.append(start + order[: self.config.looked_ahead(size, n_elite)])
             start += size
         rows = np.concatenate(rows)
-        actions, scores, success = self._evaluate(snapshot, z[rows], previous[rows], has_previous[rows])
+        actions, scores, success = self._evaluate(snapshot, z[rows], previous[rows], has_previous[rows], steps)
         return rows, actions, scores, success
 
     def _mppi(self, snapshot: Snapshot, iterations: int):
