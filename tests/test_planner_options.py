@@ -314,8 +314,15 @@ def test_impossible_option_settings_are_refused_with_the_reason(settings, messag
 
 
 @pytest.mark.parametrize("threads", [1, 2])
-def test_spline_plans_are_deterministic_at_any_thread_count(threads):
-    config = preset("spline", horizon=4, knots=3, population=40, iterations=2, patience=1, budget_bank=True)
+@pytest.mark.parametrize(
+    "config",
+    [
+        preset("spline", horizon=4, knots=3, population=40, iterations=2, patience=1, budget_bank=True),
+        preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, shrink_horizon=True),
+    ],
+    ids=["spline", "icem+log+shrink"],
+)
+def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):
     reference = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=1)
     demo = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=threads)
     np.testing.assert_array_equal(demo.actions, reference.actions)
