@@ -394,6 +394,10 @@ def format_points(points: Sequence[Point]) -> str:
     return columns(header, rows)
 
 
+RATED_SEEDS = 5
+"""Seeds a point needs before the figure draws its success interval and count (fewer: a screen)."""
+
+
 def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
     """A column per task: success rate (top, with its 95% Wilson interval) and mean sum of rewards
     (bottom) against the mean simulated steps per episode, a line per method, the authors'
@@ -415,20 +419,23 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
             # methods nudged apart along x (4% a method, small on a log axis) so that points of equal
             # budget and rate do not hide each other
             nudge = 1.04 ** (k - (len(methods) - 1) / 2)
-            steps = [np.mean(p.sim_steps) * nudge for p in mine]
+            steps = np.array([np.mean(p.sim_steps) * nudge for p in mine])
             rates = np.array([p.success_rate for p in mine])
-            spans = np.abs(np.array([p.success_interval for p in mine]).T - rates)  # Wilson 95%
-            success_ax.errorbar(steps, rates, yerr=spans, fmt="o-", color=f"C{k}", capsize=2, label=method)
-            for p, x in zip(mine, steps):
-                success_ax.annotate(
-                    f"{sum(p.solved)}/{len(p.solved)}",
-                    (x, p.success_rate),
-                    fontsize=6,
-                    color=f"C{k}",
-                    textcoords="offset points",
-                    xytext=(4, 3 + 7 * k),  # stacked by method: points of equal rate and budget coincide
-                )
-            return_ax.plot(steps, [p.mean_return for p in mine], "o-", color=f"C{k}")
+            returns = np.array([p.mean_return for p in mine])
+            rated = np.array([len(p.solved) >= RATED_SEEDS for p in mine])
+            colour = f"C{k}"
+            success_ax.plot(steps, rates, "-", color=colour, lw=1, alpha=0.6)
+            return_ax.plot(steps, returns, "-", color=colour, lw=1, alpha=0.6)
+            # a screen's few seeds say little about a rate: a small hollow marker, no interval, no count
+            success_ax.plot(steps[~rated], rates[~rated], "o", ms=4, mfc="none", color=colour)
+            return_ax.plot(steps[~rated], returns[~rated], "o", ms=4, mfc="none", color=colour)
+            spans = np.abs(np.array([p.success_interval for p in mine]).T - rates)[:, rated]  # Wilson 95%
+            success_ax.errorbar(steps[rated], rates[rated], yerr=spans, fmt="o", color=colour, capsize=2)
+            return_ax.plot(steps[rated], returns[rated], "o", color=colour)
+            success_ax.plot([], [], "o-", color=colour, label=method)
+            for p, x in zip(np.array(mine, dtype=object)[rated], steps[rated]):
+                success_ax.annotate(f"{sum(p.solved)}/{len(p.solved)}", (x, p.success_rate), fontsize=7, color=colour,
+                                    textcoords="offset points", xytext=(5, 2), annotation_clip=True)  # fmt: skip
         reference = AUTHORS.get(env_id)
         if reference is not None:
             success_ax.plot([reference.sim_steps], [reference.success_rate], "k*", ms=10, label="authors (published)")
@@ -455,6 +462,8 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
     handles = {}  # every method once, whichever column it appears in
     for ax in axes[0]:
         handles.update(zip(*reversed(ax.get_legend_handles_labels())))
+    handles[f"screen (< {RATED_SEEDS} seeds)"] = axes[0, 0].plot([], [], "o", ms=4, mfc="none", color="0.4")[0]
+    handles[f"{RATED_SEEDS}+ seeds: solved / run, 95% interval"] = axes[0, 0].plot([], [], "o", color="0.4")[0]
     axes[0, -1].legend(handles.values(), handles.keys(), fontsize=7, frameon=False, loc="center left",
                        bbox_to_anchor=(1.0, 0.5))  # fmt: skip
     fig.tight_layout()
