@@ -28,6 +28,7 @@ CASES = [
     ("ablation-egg/EggHandOver-v0_mppi-kappa20+horizon=10+iterations=8+population=200_seed0.npz", 1),
     # the sample-efficiency path too: icem's episodes stay what they were as options are added
     ("frontier/EggCatchUnderarm-v0_icem@0.5M_seed0.npz", 2),
+    ("frontier/PenHandOver-v0_icem+horizon=20@2M_seed0.npz", 1),  # the first pen success
 ]
 
 
