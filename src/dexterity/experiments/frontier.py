@@ -433,9 +433,10 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
             success_ax.errorbar(steps[rated], rates[rated], yerr=spans, fmt="o", color=colour, capsize=2)
             return_ax.plot(steps[rated], returns[rated], "o", color=colour)
             success_ax.plot([], [], "o-", color=colour, label=method)
-            for p, x in zip(np.array(mine, dtype=object)[rated], steps[rated]):
-                success_ax.annotate(f"{sum(p.solved)}/{len(p.solved)}", (x, p.success_rate), fontsize=7, color=colour,
-                                    textcoords="offset points", xytext=(5, 2), annotation_clip=True)  # fmt: skip
+            for p, x, counted in zip(mine, steps, rated):
+                if counted:
+                    success_ax.annotate(f"{sum(p.solved)}/{len(p.solved)}", (x, p.success_rate), fontsize=7,
+                                        color=colour, textcoords="offset points", xytext=(5, 2))  # fmt: skip
         reference = AUTHORS.get(env_id)
         if reference is not None:
             success_ax.plot([reference.sim_steps], [reference.success_rate], "k*", ms=10, label="authors (published)")
