@@ -137,16 +137,28 @@ def test_log_rewards_rank_far_rollouts_by_their_distance_and_add_exactly_the_wei
     assert scores(rewards, success, diverged, preset("paper", horizon=3, log_reward_weight=0.1))[1] == -np.inf
 
 
-@pytest.mark.parametrize("reward", [0.0, -1.0])
-def test_log_rewards_refuse_rewards_that_have_no_log(reward):
-    rewards = np.array([[0.5, reward, 0.5]])
-    with pytest.raises(ValueError, match=f"needs positive rewards .* reach {reward:g}"):
+def test_log_rewards_refuse_rewards_that_have_no_log():
+    rewards = np.array([[0.5, -1.0, 0.5]])
+    with pytest.raises(ValueError, match="needs non-negative rewards .* reach -1"):
         scores(rewards, np.zeros((1, 3)), np.array([False]), preset("paper", horizon=3, log_reward_weight=0.1))
+
+
+def test_log_rewards_rank_a_dropped_object_below_any_kept_one_and_later_drops_above_earlier_ones():
+    # a dense reward is 0 once the object is dropped: rows kept 2 m away, dropped at the last step, at the first
+    rewards = np.array([[np.exp(-40.0)] * 3, [0.9, 0.9, 0.0], [0.0, 0.0, 0.0]])
+    weighted = scores(
+        rewards, np.zeros((3, 3)), np.zeros(3, dtype=bool), preset("paper", horizon=3, log_reward_weight=0.1)
+    )
+    log_tiny = np.log(np.finfo(np.float64).tiny)  # -708.4: the smallest normal double's log stands for log 0
+    np.testing.assert_allclose(
+        weighted, [3 * np.exp(-40.0) - 0.1 * 3 * 40, 1.8 + 0.1 * (2 * np.log(0.9) + log_tiny), 0.3 * log_tiny]
+    )
+    assert weighted[0] > weighted[1] > weighted[2]
 
 
 def test_a_pen_spin_plan_with_log_rewards_is_refused_with_the_reason():
     config = preset("quick", horizon=2, population=20, iterations=1, log_reward_weight=0.1)
-    with pytest.raises(ValueError, match="needs positive rewards"):
+    with pytest.raises(ValueError, match="needs non-negative rewards"):
         plan_episode("PenSpin-v0", config, seed=0, episode_steps=2, progress=False, nthread=1)
 
 

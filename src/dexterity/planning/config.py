@@ -93,7 +93,8 @@ class PlannerConfig:
     wrong angle until it has landed; its log, ``-k (m d_pos + d_rot)``, is the weighted distance
     itself (a residual cost, as MuJoCo MPC's), which ranks the far rollouts by how close and how
     well turned they bring the object. Near the goal the reward's own term still decides when the
-    weight is small. Needs positive rewards (the dense pose rewards; not sparse or pen-spin)."""
+    weight is small. Needs the dense pose rewards (not sparse or pen-spin); a dropped object's reward of 0
+    counts as the log of the smallest float (``planner.DROPPED_REWARD``)."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False

@@ -18,6 +18,11 @@ from dexterity.planning.sampling import coloured_noise, interpolation_matrix, sh
 from dexterity.sim.rollout import RolloutEngine
 from dexterity.sim.state import Snapshot
 
+DROPPED_REWARD = np.finfo(np.float64).tiny
+"""What ``log_rewards`` takes a dropped object's reward of 0 to be: its log, -708, puts a dropping
+rollout below every one that keeps the object (a pose reward's log, -(20 d_pos + d_rot), stays above
+-100 anywhere in the scene)."""
+
 
 @dataclass(frozen=True)
 class PlanStats:
@@ -68,14 +73,18 @@ def scores(
 
 
 def log_rewards(rewards: np.ndarray, diverged: np.ndarray) -> np.ndarray:
-    """``log r`` of every step of the rows that did not diverge (their rows are scored -inf anyway)."""
+    """``log r`` of every step of the rows that did not diverge (their rows are scored -inf anyway).
+
+    A reward of 0 is a dropped object's (``floor_z_dropped``); its log is taken as ``log(DROPPED_REWARD)``
+    rather than -inf, so the rows that drop the object still rank among themselves, by when they drop it.
+    """
     live = rewards[~diverged]
-    if live.size and not np.all(live > 0):
+    if live.size and not np.all(live >= 0):
         raise ValueError(
-            f"log_reward_weight needs positive rewards (a dense pose reward), but this task's rewards reach"
+            f"log_reward_weight needs non-negative rewards (a dense pose reward), but this task's rewards reach"
             f" {live.min():g}: plan it with log_reward_weight 0"
         )
-    return np.log(np.where(diverged[:, None], 1.0, rewards))
+    return np.log(np.maximum(np.where(diverged[:, None], 1.0, rewards), DROPPED_REWARD))
 
 
 class Planner:
