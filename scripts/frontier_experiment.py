@@ -5,10 +5,13 @@
         --methods adaptive spline+knots=0 --budgets 0.5e6 --seeds 1
     .venv/bin/python scripts/frontier_experiment.py --results results/generalisation \\
         --generalisation --methods icem --budgets 0.5e6 --seeds 3
+    .venv/bin/python scripts/frontier_experiment.py --results results/frontier \\
+        --paired icem+log_reward_weight=0.1@0.5M icem@0.5M
 
 Plans every task x method x budget x seed as Ray tasks of ``--threads`` CPUs on this machine (or
 ``--ray ADDRESS``), resuming every run from its file, then writes ``summary.json`` and
-``frontier.png`` into ``--results`` and prints the table.
+``frontier.png`` into ``--results`` and prints the table. ``--paired`` plans nothing: it compares
+two of the summary's points on the seeds both have run.
 """
 
 from __future__ import annotations
@@ -23,8 +26,10 @@ from dexterity.experiments.frontier import (
     GENERALISATION_TASKS,
     METHODS,
     format_points,
+    read_points,
     run_frontier,
 )
+from dexterity.experiments.paired import format_pairings, paired
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,7 +54,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1, help="CPUs per run")
     parser.add_argument("--ray", default=LOCAL, help="Ray address; 'none' plans in this process")
     parser.add_argument("--summarise-only", action="store_true", help="plan nothing: summarise the finished runs")
+    parser.add_argument(
+        "--paired",
+        nargs=2,
+        metavar=("METHOD", "AGAINST"),
+        help="plan nothing: compare two points of the summary (method or method@budget) on their common seeds",
+    )
     args = parser.parse_args(argv)
+    if args.paired:
+        try:
+            print(format_pairings(paired(read_points(args.results), *args.paired)))
+        except ValueError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        return 0
     if args.generalisation:
         args.tasks, args.per_50_steps = list(GENERALISATION_TASKS), True
     try:

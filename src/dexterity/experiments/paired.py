@@ -1,0 +1,132 @@
+"""Two planners compared on the seeds both have run: the evidence a screen's verdict rests on.
+
+Seeds are the unit of comparison. Two points of the frontier rarely hold the same seeds (a
+confirmation cut short, a screen of two seeds), and their rates over different seeds are not
+comparable, so a pairing keeps only the seeds both ran. Whether one planner solves more of them
+than the other is then a question about the discordant seeds (solved by one and not the other):
+McNemar's exact test, the two-sided binomial test of those seeds against a fair coin.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from dexterity.evaluation import columns
+from dexterity.experiments.frontier import Point
+from dexterity.planning.config import budget_label
+
+
+@dataclass(frozen=True)
+class Pairing:
+    """``method`` against ``against`` on one task, over the seeds both ran, in ascending order."""
+
+    env_id: str
+    method: str
+    against: str
+    seeds: list[int]
+    solved: list[bool]
+    against_solved: list[bool]
+    returns: list[float]
+    against_returns: list[float]
+
+    @property
+    def wins(self) -> int:
+        """Seeds ``method`` solves and ``against`` does not."""
+        return sum(a and not b for a, b in zip(self.solved, self.against_solved))
+
+    @property
+    def losses(self) -> int:
+        return sum(b and not a for a, b in zip(self.solved, self.against_solved))
+
+
+def label(point: Point) -> str:
+    return f"{point.method}@{budget_label(point.budget)}"
+
+
+def mcnemar_p(wins: int, losses: int) -> float:
+    """Two-sided exact p-value of ``wins`` against ``losses`` discordant seeds under a fair coin:
+    how often chance alone splits them at least this unevenly."""
+    n = wins + losses
+    tail = sum(math.comb(n, k) for k in range(min(wins, losses) + 1)) / 2**n
+    return min(1.0, 2 * tail)
+
+
+def _point(points: Sequence[Point], env_id: str, name: str) -> Point | None:
+    """The point of ``env_id`` that ``name`` names: ``method@budget``, or ``method`` where the task
+    has it at one budget only (the per-50-step budgets of longer tasks carry other labels)."""
+    matches = [p for p in points if p.env_id == env_id and (label(p) == name or p.method == name)]
+    if len(matches) > 1:
+        budgets = ", ".join(label(p) for p in matches)
+        raise ValueError(f"{name!r} names several points of {env_id} ({budgets}): add the budget")
+    return matches[0] if matches else None
+
+
+def _indices(point: Point, seeds: Sequence[int]) -> list[int]:
+    position = {seed: i for i, seed in enumerate(point.seeds)}
+    return [position[seed] for seed in seeds]
+
+
+def paired(points: Sequence[Point], method: str, against: str) -> list[Pairing]:
+    """``method`` against ``against`` on every task that has both and a seed in common."""
+    pairings = []
+    for env_id in dict.fromkeys(p.env_id for p in points):
+        mine, theirs = _point(points, env_id, method), _point(points, env_id, against)
+        if mine is None or theirs is None:
+            continue
+        common = sorted(set(mine.seeds) & set(theirs.seeds))
+        if not common:
+            continue
+        mine_at, theirs_at = _indices(mine, common), _indices(theirs, common)
+        pairings.append(
+            Pairing(
+                env_id,
+                label(mine),
+                label(theirs),
+                common,
+                [mine.solved[i] for i in mine_at],
+                [theirs.solved[i] for i in theirs_at],
+                [mine.returns[i] for i in mine_at],
+                [theirs.returns[i] for i in theirs_at],
+            )
+        )
+    if not pairings:
+        raise ValueError(f"no task has both {method!r} and {against!r} on a seed in common")
+    return pairings
+
+
+def _per_seed(solved: Sequence[bool], returns: Sequence[float]) -> str:
+    return ", ".join(f"{r:.1f}{'✓' if s else ''}" for s, r in zip(solved, returns))
+
+
+def format_pairings(pairings: Sequence[Pairing]) -> str:
+    """One row a task and one for all of them together (its test pools every task's seeds)."""
+    rows = []
+    for p in pairings:
+        rows.append(
+            [
+                p.env_id,
+                ",".join(map(str, p.seeds)),
+                f"{sum(p.solved)}/{len(p.seeds)}",
+                f"{sum(p.against_solved)}/{len(p.seeds)}",
+                f"{np.mean(p.returns):.1f}",
+                f"{np.mean(p.against_returns):.1f}",
+                f"{p.wins}-{p.losses}",
+                f"{mcnemar_p(p.wins, p.losses):.2f}",
+                _per_seed(p.solved, p.returns),
+                _per_seed(p.against_solved, p.against_returns),
+            ]
+        )
+    wins, losses = sum(p.wins for p in pairings), sum(p.losses for p in pairings)
+    n = sum(len(p.seeds) for p in pairings)
+    rows.append(
+        ["all", str(n), f"{sum(sum(p.solved) for p in pairings)}/{n}",
+         f"{sum(sum(p.against_solved) for p in pairings)}/{n}", "", "", f"{wins}-{losses}",
+         f"{mcnemar_p(wins, losses):.2f}", "", ""]
+    )  # fmt: skip
+    method, against = pairings[0].method, pairings[0].against
+    header = ["task", "seeds", "solved", "against", "return", "against", "won-lost", "p", method, against]
+    return f"{method} against {against}, on the seeds both ran (p: McNemar's exact test)\n" + columns(header, rows)

@@ -1,0 +1,89 @@
+"""Pairing two planners on their common seeds, and McNemar's exact test, against hand counts."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from dexterity.experiments.frontier import Point
+from dexterity.experiments.paired import format_pairings, mcnemar_p, paired
+
+
+def point(env_id: str, method: str, budget: float, solved_by_seed: dict[int, bool]) -> Point:
+    seeds = sorted(solved_by_seed)
+    returns = [10.0 * seed + (5.0 if solved_by_seed[seed] else 0.0) for seed in seeds]
+    n = len(seeds)
+    return Point(env_id, method, budget, seeds, [solved_by_seed[s] for s in seeds], returns, [1] * n, [1.0] * n)
+
+
+@pytest.mark.parametrize(
+    ("wins", "losses", "expected"),
+    [
+        (0, 0, 1.0),  # nothing discordant: no evidence either way
+        (3, 3, 1.0),
+        (6, 0, 2 / 2**6),  # the most uneven split of 6: 2 of the 64 equally likely outcomes
+        (5, 2, 2 * (1 + 7 + 21) / 2**7),  # 0.453: 5 against 2 is what a fair coin does often
+        (2, 5, 2 * (1 + 7 + 21) / 2**7),
+        (10, 1, 2 * (1 + 11) / 2**11),
+    ],
+)
+def test_mcnemar_p_is_the_two_sided_binomial_tail_of_the_discordant_seeds(wins, losses, expected):
+    assert mcnemar_p(wins, losses) == pytest.approx(expected)
+
+
+def test_a_pairing_keeps_only_the_common_seeds_in_order_and_counts_wins_and_losses():
+    points = [
+        point("EggHandOver-v0", "new", 0.5e6, {0: True, 1: True, 2: False, 4: True, 7: True}),
+        point("EggHandOver-v0", "old", 0.5e6, {1: False, 0: True, 2: True, 3: True, 4: False}),
+        point("PenHandOver-v0", "new", 0.5e6, {0: True}),
+        point("PenHandOver-v0", "old", 0.5e6, {5: False}),  # no seed in common: left out
+        point("EggCatchUnderarm-v0", "new", 0.5e6, {0: False}),  # no "old" point: left out
+    ]
+    [egg] = paired(points, "new", "old")
+    assert egg.env_id == "EggHandOver-v0" and egg.seeds == [0, 1, 2, 4]
+    assert egg.solved == [True, True, False, True] and egg.against_solved == [True, False, True, False]
+    assert egg.returns == [5.0, 15.0, 20.0, 45.0] and egg.against_returns == [5.0, 10.0, 25.0, 40.0]
+    assert (egg.wins, egg.losses) == (2, 1)
+    table = format_pairings([egg])
+    assert "new@0.5M against old@0.5M" in table
+    assert f"{mcnemar_p(2, 1):.2f}" in table.splitlines()[-1] and "3/4" in table and "2/4" in table
+
+
+def test_a_method_named_without_its_budget_must_be_unambiguous():
+    points = [
+        point("EggHandOver-v0", "icem", 0.5e6, {0: True}),
+        point("EggHandOver-v0", "icem", 1e6, {0: False}),
+        point("EggHandOver-v0", "quick", 1e6, {0: False}),
+    ]
+    with pytest.raises(ValueError, match=r"several points of EggHandOver-v0 \(icem@0.5M, icem@1M\)"):
+        paired(points, "icem", "quick")
+    [one] = paired(points, "icem@1M", "quick")
+    assert one.method == "icem@1M" and (one.wins, one.losses) == (0, 0)
+    with pytest.raises(ValueError, match="no task has both 'icem@2M' and 'quick'"):
+        paired(points, "icem@2M", "quick")
+
+
+def test_the_pooled_row_tests_every_tasks_discordant_seeds_together():
+    points = [
+        point(env_id, method, 0.5e6, dict(enumerate(solved)))
+        for env_id, new, old in [("A-v0", [1, 1, 1], [0, 0, 1]), ("B-v0", [1, 0], [0, 0])]
+        for method, solved in (("new", map(bool, new)), ("old", map(bool, old)))
+    ]
+    pooled = format_pairings(paired(points, "new", "old")).splitlines()[-1].split()
+    assert pooled[:5] == ["all", "5", "4/5", "1/5", "3-0"]
+    assert float(pooled[5]) == pytest.approx(round(2 / 2**3, 2))
+    assert math.isclose(mcnemar_p(3, 0), 0.25)
+
+
+def test_the_script_pairs_two_points_of_a_summary_and_names_a_missing_one(tmp_path, capsys, load_script):
+    from dexterity.experiments.frontier import write_summary
+
+    write_summary(
+        tmp_path, [point("EggHandOver-v0", "new", 0.5e6, {0: True}), point("EggHandOver-v0", "old", 0.5e6, {0: False})]
+    )
+    script = load_script("frontier_experiment")
+    assert script.main(["--results", str(tmp_path), "--paired", "new", "old@0.5M"]) == 0
+    assert "new@0.5M against old@0.5M" in capsys.readouterr().out
+    assert script.main(["--results", str(tmp_path), "--paired", "new", "paper"]) == 2
+    assert "no task has both 'new' and 'paper'" in capsys.readouterr().err
