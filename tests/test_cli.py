@@ -59,6 +59,23 @@ def test_a_horizon_longer_than_the_episode_is_refused_before_any_run_starts(tmp_
     assert "Ray" not in result.stderr and not list(tmp_path.iterdir())
 
 
+def test_plan_scales_the_population_to_the_steps_asked_for_and_names_the_file_as_the_frontier_does(tmp_path):
+    from dexterity.data.demonstration import load_demonstration
+    from dexterity.experiments.frontier import frontier_runs
+
+    plan = ["plan", "EggHandOver-v0", "--set", "horizon=2", "--episode-steps", "4", "--no-progress"]
+    dexterity(*plan, "--sim-steps", "2e4", "--out", str(tmp_path))
+    [(run, _, _)] = frontier_runs(["EggHandOver-v0"], ["quick+horizon=2"], [2e4], [0], episode_steps=4)
+    [file] = tmp_path.glob("*.npz")
+    assert file.name == run.path(tmp_path).name == "EggHandOver-v0_quick+horizon=2@0.02M_seed0.npz"
+    demo = load_demonstration(file)
+    # quick never stops a plan early, so the episode simulates its nominal budget: 2e4 to within a population step
+    assert demo.config["population"] != 200 and abs(sum(demo.plan_sim_steps) - 2e4) < 0.05 * 2e4
+    for bad in ("0", "-1e5", "nan", "many"):
+        result = dexterity(*plan, f"--sim-steps={bad}", "--out", str(tmp_path / bad), check=False)
+        assert result.returncode == 2 and f"expected a positive number, got '{bad}'" in result.stderr
+
+
 def test_plan_on_ray_makes_the_same_demonstrations(planned, tmp_path):
     pytest.importorskip("ray")
     from dexterity.data.demonstration import load_demonstration

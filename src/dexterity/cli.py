@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -53,13 +54,15 @@ def _plan_and_summarise(runs, out: Path, threads: int, progress: bool, ray=None)
 
 def cmd_plan(args: argparse.Namespace) -> None:
     from dexterity.envs.registry import PLANNING_ENV_IDS, task_spec
-    from dexterity.planning.config import preset
+    from dexterity.planning.config import preset, scaled_to_budget
 
     if args.env_id not in PLANNING_ENV_IDS:
         task_spec(args.env_id)  # names the problem
     from dexterity.planning.runs import Run
 
     config = preset(args.preset, **parse_overrides(args.set))
+    if args.sim_steps is not None:  # the frontier's scaling, so its runs and these share their files
+        config = scaled_to_budget(config, args.sim_steps, Run(args.env_id, config, 0, args.episode_steps).steps)
     runs = [Run(args.env_id, config, seed, args.episode_steps) for seed in range(args.seed, args.seed + args.episodes)]
     _plan_and_summarise(runs, Path(args.out), args.threads, not args.no_progress, args.ray)
 
@@ -266,6 +269,16 @@ def _positive_int(text: str) -> int:
     return int(text)
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = 0.0
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
 def _grid_columns(text: str) -> int | str:
     if text == "auto":
         return text
@@ -302,6 +315,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("env_id")
     p.add_argument("--preset", default="quick", choices=sorted(PRESETS), help="planner preset (default: quick)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a planner setting")
+    p.add_argument(
+        "--sim-steps",
+        type=_positive_float,
+        default=None,
+        metavar="N",
+        help="simulated environment steps per episode: the population is scaled to them (as the frontier does)",
+    )
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--episodes", type=int, default=1, help="episodes, seeds seed..seed+episodes-1")
     p.add_argument("--episode-steps", type=int, default=None, help="default: the paper's (50 two-hand, 75, 250)")
