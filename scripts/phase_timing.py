@@ -11,7 +11,9 @@ when it arrives (radians, median and quartiles), how many of the arrivals ever c
 success test's 0.1 rad, how many steps after arriving the objects spend within its 1 cm, and
 what share of the simulated steps each phase cost (median over the episodes that recorded their
 steps; the authors' files do not), and how the episodes end: how many are solved at the last step,
-in position but not turned, near but not in position, dropped after arriving, or never arrived.
+in position but not turned, near but not in position, dropped after arriving, or never arrived,
+and for those that end in position but not turned, how much of the rotation left is a twist
+about the object's own axis (the pen's long axis) and how much a tilt of that axis.
 Comparing a planner's groups against the authors' says which phase of the task a smaller budget
 fails in.
 
@@ -33,7 +35,7 @@ import numpy as np
 
 from dexterity.data.convert import read_any_demonstration
 from dexterity.data.demonstration import expand_paths
-from dexterity.experiments.frontier import OUTCOMES, outcome_counts, phase_costs, pose_errors
+from dexterity.experiments.frontier import OUTCOMES, axis_errors, outcome_counts, phase_costs, pose_errors
 
 
 def _quartiles(values: list[float], digits: int = 0) -> str:
@@ -55,18 +57,35 @@ def _budget_shares(phases: list[dict]) -> str:
     return "/".join(f"{value:.0f}" for value in share)
 
 
+def _twist_and_tilt(phases: list[dict]) -> str:
+    """Median twist and tilt at the last step of the episodes that ended in position but not
+    turned: whether the hand failed to roll the object about its own axis or to tilt that axis."""
+    ends = [(p["twist_at_end"], p["tilt_at_end"]) for p in phases if p["outcome"] == "turning"]
+    if not ends:
+        return "-"
+    twist, tilt = np.median(ends, axis=0)
+    return f"{twist:.2f}/{tilt:.2f} of {len(ends)}"
+
+
 def print_steps(path: str) -> None:
     """One episode's trace, a line per control step (the worst object's distance and rotation)."""
     demo = read_any_demonstration(path)
-    distance, rotation = (error.max(axis=-1) for error in pose_errors(demo))
+    distances, rotations = pose_errors(demo)
+    worst = np.argmax(rotations, axis=-1)[:, None]  # the twist and tilt columns are this object's
+    twist, tilt = (np.take_along_axis(error, worst, axis=-1)[:, 0] for error in axis_errors(demo))
+    distance, rotation = distances.max(axis=-1), rotations.max(axis=-1)
     print(f"{path}: return {sum(demo.rewards):.2f}, solved {demo.solved}")
-    print("step     cm    rad  reward  success  plan's best score (first -> last iteration)  iterations  sim steps")
+    print(
+        "step     cm    rad  twist   tilt  reward  success  plan's best score (first -> last iteration)"
+        "  iterations  sim steps"
+    )
     for t in range(len(demo.rewards)):
         scores = np.asarray(demo.plan_best_scores[t]) if len(demo.plan_best_scores) > t else np.empty(0)
         expected = f"{scores[0]:9.3f} -> {scores[-1]:9.3f}" if len(scores) else "-"
         simulated = demo.plan_sim_steps[t] if len(demo.plan_sim_steps) > t else "-"
         print(
-            f"{t:4d} {100 * distance[t]:6.1f} {rotation[t]:6.2f} {demo.rewards[t]:7.3f} {demo.success[t]:8.0f}"
+            f"{t:4d} {100 * distance[t]:6.1f} {rotation[t]:6.2f} {twist[t]:6.2f} {tilt[t]:6.2f}"
+            f" {demo.rewards[t]:7.3f} {demo.success[t]:8.0f}"
             f"  {expected:>43s}  {len(scores):10d}  {simulated:>9}"
         )
 
@@ -83,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{'group':60s} {'episodes':>8s} {'arrive':>6s} {'succeed':>7s}  arrival step  first success  between"
         "  rad at arrival  ever within 0.1 rad  steps within 1 cm  sim steps % transfer/precision/holding"
-        f"  ends {'/'.join(OUTCOMES)}"
+        f"  ends {'/'.join(OUTCOMES)}  turning ends: twist/tilt rad"
     )
     for group in args.groups:
         paths = expand_paths(sorted(glob.glob(group)) or [group], (".npz", ".pkl"))
@@ -104,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{group[-60:]:60s} {len(phases):8d} {len(arrived):6d} {len(solved):7d}  {_quartiles(arrived):>12s}"
             f"  {_quartiles(solved):>13s}  {_quartiles(between):>7s}  {_quartiles(turned, 2):>14s}"
             f"  {turned_later:>5d} of {len(arrived)}  {_quartiles(in_position):>15s}  {shares:>15s}  {ends:>10s}"
+            f"  {_twist_and_tilt(phases):>12s}"
         )
     return 0
 

@@ -160,6 +160,15 @@ def test_an_episode_ends_in_the_phase_its_last_step_is_in(scdm_data, path, metre
         pose = np.asarray(demo.states)[-1, state_slices(model)["qpos"]][address : address + 7]
         assert np.linalg.norm(pose[:3] - demo.goal[:3]) == pytest.approx(metres, abs=1e-4)
         assert 2 * np.arccos(np.clip(pose[3:] @ demo.goal[3:], -1, 1)) == pytest.approx(radians, abs=1e-3)
+        phases = phase_costs(demo)
+        # the tilt is the angle between the object's z axis and the goal's (MuJoCo rotates them), and
+        # a tilt after a twist compose to the whole rotation: cos(d/2) = cos(twist/2) cos(tilt/2)
+        axes = [np.zeros(3), np.zeros(3)]
+        for axis, q in zip(axes, (pose[3:], demo.goal[3:7])):
+            mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, 1.0]), q)
+        assert phases["tilt_at_end"] == pytest.approx(np.arccos(np.clip(axes[0] @ axes[1], -1, 1)), abs=1e-9)
+        composed = np.cos(phases["twist_at_end"] / 2) * np.cos(phases["tilt_at_end"] / 2)
+        assert composed == pytest.approx(np.cos(radians / 2), abs=1e-3)
     assert phase_costs(demo)["outcome"] == outcome
 
 
@@ -195,9 +204,10 @@ def test_phase_timing_counts_the_authors_egg_hand_overs_as_the_data_readme_does(
     row = capsys.readouterr().out.splitlines()[1].split()
     # 54 files: success_1..53 and failure_1, which "does reach success at earlier steps" (data README)
     assert row[1:4] == ["54", "54", "54"]
-    assert row[-2] == "-"  # the authors' files record no simulated steps per control step
-    # ends: 53 solved at the last step; failure_1 is in position at the end, not turned (below)
-    assert row[-1] == "53/1/0/0/0"
+    assert row[-5] == "-"  # the authors' files record no simulated steps per control step
+    # ends: 53 solved at the last step; failure_1 is in position at the end, not turned (below), and
+    # the last column splits its rotation left into twist and tilt
+    assert row[-4] == "53/1/0/0/0" and row[-2:] == ["of", "1"]
 
 
 def test_phase_timing_splits_the_simulated_steps_at_arrival_and_first_success(capsys, load_script):
@@ -211,7 +221,7 @@ def test_phase_timing_splits_the_simulated_steps_at_arrival_and_first_success(ca
     # session 1's quick episode: first success at step 23
     path = Path(__file__).resolve().parents[1] / "results/topdm-quick-egg/EggHandOver-v0_quick_seed0.npz"
     assert script.main([str(path)]) == 0
-    shares = capsys.readouterr().out.splitlines()[1].split()[-2]
+    shares = capsys.readouterr().out.splitlines()[1].split()[-3]  # then how it ends, and "-": it ends solved
     demo = load_demonstration(path)
     steps = np.asarray(demo.plan_sim_steps, dtype=float)
     arrival = script.phase_costs(demo)["arrived_at_step"]  # tested against the spec above

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
 import dexterity  # noqa: F401
 from dexterity.envs import GoalHandEnv, HandEnv, NoGoalHandEnv
 from dexterity.envs.rewards import PoseReward, pen_spin_reward, pose_distances
-from dexterity.envs.rotations import quat_from_angle_axis, quat_multiply, rotation_distance
+from dexterity.envs.rotations import quat_from_angle_axis, quat_multiply, rotation_distance, twist_and_tilt
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -127,3 +128,28 @@ def test_only_goal_tasks_have_the_goal_methods():
         GoalHandEnv(family="pen_spin", object="pen")
     with pytest.raises(ValueError, match="family 'hand_over' has a goal"):
         NoGoalHandEnv(family="hand_over")
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_twist_and_tilt_split_a_rotation_into_a_roll_about_the_objects_own_axis_and_a_tilt_of_it(sign):
+    goal = quat_from_angle_axis(1.1, [0.3, -0.5, 0.8])  # any goal: the split is in the goal's own frame
+    roll, tilt_x, tilt_y = (
+        quat_from_angle_axis(a, axis) for a, axis in ((0.7, [0, 0, 1]), (0.4, [1, 0, 0]), (0.25, [0, 1, 0]))
+    )
+    cases = {  # the rotation from the goal, in its frame -> (twist, tilt) by construction
+        "rolled only": (roll, 0.7, 0.0),
+        "tilted only": (tilt_x, 0.0, 0.4),
+        "tilted, then rolled about its own axis": (quat_multiply(tilt_y, roll), 0.7, 0.25),
+        "rolled past a half turn": (quat_from_angle_axis(2 * np.pi - 0.3, [0, 0, 1]), 0.3, 0.0),
+    }
+    for name, (relative, twist, tilt) in cases.items():
+        achieved = sign * quat_multiply(goal, relative)  # either sign is the same orientation
+        got = twist_and_tilt(achieved, goal)
+        np.testing.assert_allclose(got, (twist, tilt), atol=1e-12, err_msg=name)
+    # the tilt is the angle between the object's z axis and the goal's
+    achieved = quat_multiply(goal, quat_multiply(tilt_y, roll))
+    z_axis = []
+    for q in (achieved, goal):  # MuJoCo's own rotation of a vector, an independent reference
+        z_axis.append(np.zeros(3))
+        mujoco.mju_rotVecQuat(z_axis[-1], np.array([0.0, 0.0, 1.0]), q)
+    assert twist_and_tilt(achieved, goal)[1] == pytest.approx(np.arccos(np.dot(*z_axis)), abs=1e-9)

@@ -42,3 +42,19 @@ def rotation_distance(q_achieved: np.ndarray, q_desired: np.ndarray) -> np.ndarr
     # the real part of a * conj(d), term by term in the product's order (same bits, 5x faster)
     w = a[..., 0] * d[..., 0] + a[..., 1] * d[..., 1] + a[..., 2] * d[..., 2] + a[..., 3] * d[..., 3]
     return 2.0 * np.arccos(np.clip(w, -1.0, 1.0))
+
+
+def twist_and_tilt(q_achieved: np.ndarray, q_desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rotation from the desired to the achieved orientation, split into a twist about the
+    object's own z axis and a tilt of that axis (the swing-twist decomposition), each in [0, pi].
+
+    Why: the pen's long axis is its z, and a hand tilts a held pen's axis far more easily than it
+    rolls the pen about it, while the paper's success test counts both; an episode that ends with
+    the axis aligned and the pen rolled failed at the roll. ``tilt`` is the angle between the two
+    z axes; either sign of a quaternion gives the same pair.
+    """
+    relative = quat_multiply(quat_conjugate(np.asarray(q_desired)), np.asarray(q_achieved))
+    w, x, y, z = np.moveaxis(relative, -1, 0)
+    twist = 2.0 * np.arctan2(np.abs(z), np.abs(w))
+    tilt = 2.0 * np.arcsin(np.clip(np.sqrt(x**2 + y**2), 0.0, 1.0))
+    return twist, tilt

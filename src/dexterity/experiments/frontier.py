@@ -253,15 +253,31 @@ one not turned to within the success angle; every object within :data:`NEAR_GOAL
 success distance; an object that had arrived and is farther than that again; never arrived."""
 
 
-def pose_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
-    """Each step's distance (metres) and rotation (radians) of every object from its goal,
-    ``(steps, objects)`` each, by the environments' own success measure."""
-    from dexterity.envs.rewards import pose_distances
+def _achieved_and_desired(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
+    """Every step's object poses and the goal's, flat ``(steps, 7 objects)`` each."""
     from dexterity.sim.state import state_slices
 
     task = _task(demo.env_id)
     qpos = np.asarray(demo.states)[:, state_slices(task.model)["qpos"]]
-    return pose_distances(task.achieved_goal(qpos), np.broadcast_to(demo.goal, (len(qpos), len(demo.goal))))
+    return task.achieved_goal(qpos), np.broadcast_to(demo.goal, (len(qpos), len(demo.goal)))
+
+
+def pose_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
+    """Each step's distance (metres) and rotation (radians) of every object from its goal,
+    ``(steps, objects)`` each, by the environments' own success measure."""
+    from dexterity.envs.rewards import pose_distances
+
+    return pose_distances(*_achieved_and_desired(demo))
+
+
+def axis_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
+    """Each step's twist about and tilt of every object's own z axis from its goal's (radians,
+    ``(steps, objects)`` each; :func:`~dexterity.envs.rotations.twist_and_tilt`)."""
+    from dexterity.envs.rewards import split_poses
+    from dexterity.envs.rotations import twist_and_tilt
+
+    achieved, desired = (split_poses(poses)[..., 3:] for poses in _achieved_and_desired(demo))
+    return twist_and_tilt(achieved, desired)
 
 
 def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
@@ -278,10 +294,14 @@ def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
     closest it came later, and ``steps_in_position`` how many steps from arrival on had every
     object within the success test's distance, turned or not. All three are None for an episode
     that never arrives. ``outcome`` is the episode's last step, one of :data:`OUTCOMES`: which of
-    the phases an unsolved episode was still in when it ran out of steps.
+    the phases an unsolved episode was still in when it ran out of steps. ``twist_at_end`` and
+    ``tilt_at_end`` split the last step's rotation of the worst-turned object (:func:`axis_errors`):
+    which of the two a "turning" episode failed to correct.
     """
     task = _task(demo.env_id)
     distance, rotation = pose_errors(demo)
+    twist, tilt = axis_errors(demo)
+    worst_at_end = int(np.argmax(rotation[-1]))
     arrived = np.flatnonzero(np.all(distance < NEAR_GOAL, axis=-1))
     worst_rotation = rotation.max(axis=-1)
     in_position = np.all(distance < task.pose_reward.pos_tolerance, axis=-1)
@@ -306,6 +326,8 @@ def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
         "rotation_at_arrival": float(worst_rotation[t_arrive]) if len(arrived) else None,
         "best_rotation_after_arrival": float(worst_rotation[t_arrive:].min()) if len(arrived) else None,
         "steps_in_position": int(in_position[t_arrive:].sum()) if len(arrived) else None,
+        "twist_at_end": float(twist[-1, worst_at_end]),
+        "tilt_at_end": float(tilt[-1, worst_at_end]),
         "outcome": outcome,
     }
 
