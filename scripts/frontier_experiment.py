@@ -5,12 +5,14 @@
         --methods adaptive spline+knots=0 --budgets 0.5e6 --seeds 1
     .venv/bin/python scripts/frontier_experiment.py --results results/generalisation \\
         --generalisation --methods icem --budgets 0.5e6 --seeds 3
+    .venv/bin/python scripts/frontier_experiment.py --results results/frontier --summarise-folder
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier \\
         --paired icem+log_reward_weight=0.1@0.5M icem@0.5M
 
 Plans every task x method x budget x seed as Ray tasks of ``--threads`` CPUs on this machine (or
 ``--ray ADDRESS``), resuming every run from its file, then writes ``summary.json`` and
-``frontier.png`` into ``--results`` and prints the table. ``--paired`` plans nothing: it compares
+``frontier.png`` into ``--results`` and prints the table. ``--summarise-folder`` plans nothing: it
+summarises every finished run in the folder afresh. ``--paired`` plans nothing either: it compares
 two of the summary's points on the seeds both have run.
 """
 
@@ -28,6 +30,7 @@ from dexterity.experiments.frontier import (
     format_points,
     read_points,
     run_frontier,
+    summarise_folder,
 )
 from dexterity.experiments.paired import format_pairings, paired
 
@@ -55,6 +58,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ray", default=LOCAL, help="Ray address; 'none' plans in this process")
     parser.add_argument("--summarise-only", action="store_true", help="plan nothing: summarise the finished runs")
     parser.add_argument(
+        "--summarise-folder",
+        action="store_true",
+        help="plan nothing: summarise every finished run in --results afresh, whatever methods and budgets",
+    )
+    parser.add_argument(
         "--paired",
         nargs=2,
         metavar=("METHOD", "AGAINST"),
@@ -67,6 +75,16 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2
+        return 0
+    if args.summarise_folder:
+        try:
+            points, left_out = summarise_folder(args.results)
+        except ValueError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        print(format_points(points))
+        for why, names in left_out.items():
+            print(f"left out, {why}: {', '.join(names)}")
         return 0
     if args.generalisation:
         args.tasks, args.per_50_steps = list(GENERALISATION_TASKS), True

@@ -324,3 +324,38 @@ def test_phase_timing_traces_an_episode_step_by_step(scdm_data, capsys, load_scr
     assert steps[-1][1:3] == ["0.7", "0.11"]
     # the authors' N_i 40 schedule: about 2.5 N_i = 100 iterations at the first step (spec)
     assert steps[0][-2] == "100"
+
+
+def test_a_folder_is_summarised_afresh_from_its_files_naming_what_it_leaves_out(tmp_path, ctrl_c_at_step):
+    import shutil
+    from pathlib import Path
+
+    from dexterity.experiments.frontier import frontier_runs, summarise_folder, write_summary
+    from dexterity.planning.runs import plan_runs
+
+    results = Path(__file__).resolve().parents[1] / "results/frontier"
+    log = "PenHandOver-v0_icem+log_reward_weight=0.1@0.5M_seed{}.npz"
+    finished = ["EggHandOver-v0_quick@0.25M_seed0.npz", log.format(0), log.format(1)]
+    for name in [*finished, "EggHandOver-v0_lean@0.5M_seed0.npz"]:  # lean: the spline preset's name before
+        shutil.copy(results / name, tmp_path / name)
+    shutil.copy(results / finished[0], tmp_path / "notes.npz")
+    [(stopped, _, _)] = frontier_runs(["EggHandOver-v0"], ["quick"], [2e4], [0])
+    with ctrl_c_at_step(1):  # its checkpoint holds step 0 of 50
+        plan_runs([stopped], tmp_path, 1, False)
+    stale = Point("EggHandOver-v0", "paper", 1e6, [0], [False], [10.3], [1], [1.0])  # its file is gone
+    write_summary(tmp_path, [stale])
+
+    points, left_out = summarise_folder(tmp_path)
+    assert [(p.env_id, p.method, p.budget, p.seeds) for p in points] == [
+        ("EggHandOver-v0", "quick", 0.25e6, [0]),
+        ("PenHandOver-v0", "icem+log_reward_weight=0.1", 0.5e6, [0, 1]),
+    ]
+    # the episodes' own outcomes, as their logs printed them when they finished
+    assert points[0].solved == [False] and round(points[0].returns[0], 2) == 19.93
+    assert points[1].solved == [True, True] and [round(r, 2) for r in points[1].returns] == [19.88, 12.22]
+    assert left_out == {
+        "unfinished": ["EggHandOver-v0_quick@0.02M_seed0.npz"],
+        "not a frontier run": ["EggHandOver-v0_lean@0.5M_seed0.npz", "notes.npz"],
+    }
+    rows = json.loads((tmp_path / "summary.json").read_text())["rows"]
+    assert [(r["method"], r["seeds"]) for r in rows] == [("quick", [0]), ("icem+log_reward_weight=0.1", [0, 1])]

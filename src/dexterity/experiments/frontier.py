@@ -14,6 +14,7 @@ import dataclasses
 import functools
 import json
 import os
+import re
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -177,19 +178,72 @@ def run_frontier(
     """
     out = Path(out)
     planned = frontier_runs(tasks, methods, budgets, seeds, overrides, episode_steps, per_50_steps)
-    if plan:
-        demos = plan_runs([run for run, _, _ in planned], out, threads, progress, ray)
-    else:
-        finished = [(item, _finished(item[0], out)) for item in planned]
-        planned = [item for item, demo in finished if demo is not None]
-        demos = [demo for _, demo in finished if demo is not None]
-        if not demos:
-            raise ValueError(f"no finished run of these tasks, methods, budgets and seeds in {out}")
+    if not plan:
+        return _summarise_finished(out, [(item, _finished(item[0], out)) for item in planned], merge=True)
+    demos = plan_runs([run for run, _, _ in planned], out, threads, progress, ray)
     points = summarise_points(demos, [(method, budget) for _, method, budget in planned])
-    every = merged_points(read_points(out), points)
-    write_summary(out, every)
-    plot_frontier(every, out / "frontier.png")
+    _write(out, merged_points(read_points(out), points))
     return points
+
+
+RUN_FILE = re.compile(r"(?P<env_id>[^_]+)_(?P<method>.+)@(?P<budget>[0-9.e+-]+)M_seed(?P<seed>[0-9]+)\.npz")
+"""A frontier run's file name: ``{task}_{method}@{budget}M_seed{seed}.npz`` (:func:`scaled_to_budget`)."""
+
+
+def folder_runs(out: str | os.PathLike) -> tuple[list[tuple[Run, str, float]], list[str]]:
+    """The frontier runs whose files are in ``out``, rebuilt as :func:`frontier_runs` makes them, and
+    the names of the files that are none (another kind of run, a preset renamed since)."""
+    files: dict[tuple[str, str, float], dict[int, str]] = defaultdict(dict)
+    foreign = []
+    for path in sorted(Path(out).glob("*.npz")):
+        match = RUN_FILE.fullmatch(path.name)
+        if match is None:
+            foreign.append(path.name)
+            continue
+        key = (match["env_id"], match["method"], float(match["budget"]) * 1e6)
+        files[key][int(match["seed"])] = path.name
+    planned = []
+    for (env_id, method, budget), names in files.items():
+        try:
+            runs = frontier_runs([env_id], [method], [budget], sorted(names))
+        except ValueError:  # not a task, or not a preset (any more)
+            runs = []
+        rebuilt = {item[0].path(out).name: item for item in runs}
+        planned.extend(rebuilt[name] for name in names.values() if name in rebuilt)
+        foreign.extend(name for name in names.values() if name not in rebuilt)
+    return planned, sorted(foreign)
+
+
+def summarise_folder(out: str | os.PathLike) -> tuple[list[Point], dict[str, list[str]]]:
+    """Summarise every finished frontier run in ``out`` afresh, whatever planned it; also returns the
+    files left out, by why (``unfinished``, ``not a frontier run``), so none is left out without a word."""
+    planned, foreign = folder_runs(out)
+    read = [(item, _finished(item[0], Path(out))) for item in planned]
+    left_out = {
+        "unfinished": [item[0].path(out).name for item, demo in read if demo is None],
+        "not a frontier run": foreign,
+    }
+    points = _summarise_finished(Path(out), read, merge=False)
+    return points, {why: names for why, names in left_out.items() if names}
+
+
+def _summarise_finished(
+    out: Path, read: list[tuple[tuple[Run, str, float], Demonstration | None]], merge: bool
+) -> list[Point]:
+    """The points of the finished runs of ``read`` (each with its demonstration, None while
+    unfinished), written into ``out``'s summary and figure (beside its earlier points when
+    ``merge``, in their place otherwise)."""
+    finished = [(item, demo) for item, demo in read if demo is not None]
+    if not finished:
+        raise ValueError(f"no finished run of these tasks, methods, budgets and seeds in {out}")
+    points = summarise_points([demo for _, demo in finished], [(method, budget) for (_, method, budget), _ in finished])
+    _write(out, merged_points(read_points(out), points) if merge else sorted(points, key=_key))
+    return points
+
+
+def _write(out: Path, points: list[Point]) -> None:
+    write_summary(out, points)
+    plot_frontier(points, out / "frontier.png")
 
 
 def _key(point: Point) -> tuple[str, str, float]:
