@@ -499,7 +499,8 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
             rates = np.array([p.success_rate for p in mine])
             returns = np.array([p.mean_return for p in mine])
             rated = np.array([len(p.solved) >= RATED_SEEDS for p in mine])
-            colour = f"C{k}"
+            # the 10 default colours (tab20's dark half), then tab20's light ones
+            colour = f"C{k}" if k < 10 else plt.get_cmap("tab20")(2 * (k % 10) + 1)
             success_ax.plot(steps, rates, "-", color=colour, lw=1, alpha=0.6)
             return_ax.plot(steps, returns, "-", color=colour, lw=1, alpha=0.6)
             # a screen's few seeds say little about a rate: a small hollow marker, no interval, no count
@@ -539,6 +540,8 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
     handles = {}  # every method once, whichever column it appears in
     for ax in axes[0]:
         handles.update(zip(*reversed(ax.get_legend_handles_labels())))
+    # the methods first, in the figure's order, even one that a task's column lacks
+    handles = {label: handles[label] for label in [*(m for m in methods if m in handles), *handles]}
     handles[f"screen (< {RATED_SEEDS} seeds)"] = axes[0, 0].plot([], [], "o", ms=4, mfc="none", color="0.4")[0]
     handles[f"{RATED_SEEDS}+ seeds: solved / run, 95% interval"] = axes[0, 0].plot([], [], "o", color="0.4")[0]
     axes[0, -1].legend(handles.values(), handles.keys(), fontsize=7, frameon=False, loc="center left",
