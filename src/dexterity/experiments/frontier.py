@@ -327,11 +327,14 @@ def pose_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
 def axis_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
     """Each step's twist about and tilt of every object's own z axis from its goal's (radians,
     ``(steps, objects)`` each; :func:`~dexterity.envs.rotations.twist_and_tilt`)."""
+    return _axis_errors(*_achieved_and_desired(demo))
+
+
+def _axis_errors(achieved: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from dexterity.envs.rewards import split_poses
     from dexterity.envs.rotations import twist_and_tilt
 
-    achieved, desired = (split_poses(poses)[..., 3:] for poses in _achieved_and_desired(demo))
-    return twist_and_tilt(achieved, desired)
+    return twist_and_tilt(split_poses(achieved)[..., 3:], split_poses(desired)[..., 3:])
 
 
 def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
@@ -352,9 +355,12 @@ def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
     ``tilt_at_end`` split the last step's rotation of the worst-turned object (:func:`axis_errors`):
     which of the two a "turning" episode failed to correct.
     """
+    from dexterity.envs.rewards import pose_distances
+
     task = _task(demo.env_id)
-    distance, rotation = pose_errors(demo)
-    twist, tilt = axis_errors(demo)
+    poses = _achieved_and_desired(demo)  # once: both error measures read the same poses
+    distance, rotation = pose_distances(*poses)
+    twist, tilt = _axis_errors(*poses)
     worst_at_end = int(np.argmax(rotation[-1]))
     arrived = np.flatnonzero(np.all(distance < NEAR_GOAL, axis=-1))
     worst_rotation = rotation.max(axis=-1)
