@@ -25,7 +25,7 @@ class ScriptedEngine:
         self.task = SimpleNamespace(model=SimpleNamespace(nu=NU))
         self.reward, self.success, self.rows = reward, success, []
 
-    def rollout(self, snapshot, actions):
+    def rollout(self, snapshot, actions, residuals=False):
         n, horizon, _ = actions.shape
         self.rows.append(n)
         rewards = np.broadcast_to(
@@ -159,6 +159,33 @@ def test_log_rewards_rank_a_dropped_object_below_any_kept_one_and_later_drops_ab
 def test_a_pen_spin_plan_with_log_rewards_is_refused_with_the_reason():
     config = preset("quick", horizon=2, population=20, iterations=1, log_reward_weight=0.1)
     with pytest.raises(ValueError, match="needs non-negative rewards"):
+        plan_episode("PenSpin-v0", config, seed=0, episode_steps=2, progress=False, nthread=1)
+
+
+def test_residuals_subtract_exactly_their_weighted_sum_and_rank_the_turned_egg_below_the_placed_one():
+    # a caught egg held 3 steps: in place but turned 1.5 rad, or 3 cm out and turned 0.2 rad
+    d_pos, d_rot = np.array([[0.0] * 3, [0.03] * 3]), np.array([[1.5] * 3, [0.2] * 3])
+    rewards = np.exp(-0.2 * (50 * d_pos + d_rot))  # the catch's reward
+    residuals = d_pos / 0.01 + d_rot / 0.1
+    success, live = np.zeros((2, 3)), np.zeros(2, dtype=bool)
+    paper = scores(rewards, success, live, preset("paper", horizon=3))
+    weighted = scores(rewards, success, live, preset("paper", horizon=3, residual_weight=0.02), residuals=residuals)
+    np.testing.assert_allclose(weighted, paper - 0.02 * np.array([3 * 15.0, 3 * 5.0]))
+    assert paper[0] > paper[1]  # the reward prefers the egg in place, however turned
+    assert weighted[1] > weighted[0]  # 5 tolerances from success rank above 15
+    diverged = np.array([False, True])
+    residuals[1] = np.nan
+    assert (
+        scores(rewards, success, diverged, preset("paper", horizon=3, residual_weight=0.02), None, residuals)[1]
+        == -np.inf
+    )
+    with pytest.raises(ValueError, match="needs the rollouts' residuals"):
+        scores(rewards, success, live, preset("paper", horizon=3, residual_weight=0.02))
+
+
+def test_a_pen_spin_plan_with_a_residual_is_refused_with_the_reason():
+    config = preset("quick", horizon=2, population=20, iterations=1, residual_weight=0.02)
+    with pytest.raises(ValueError, match="no goal pose"):
         plan_episode("PenSpin-v0", config, seed=0, episode_steps=2, progress=False, nthread=1)
 
 
@@ -315,6 +342,8 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"method": "mppi", "knots": 4}, "apply to TOPDM only"),
         ({"lookahead": -1}, "lookahead must be non-negative"),
         ({"log_reward_weight": -0.1}, "log_reward_weight must be non-negative"),
+        ({"residual_weight": -0.1}, "residual_weight must be non-negative"),
+        ({"method": "mppi", "residual_weight": 0.02}, "apply to TOPDM only"),
         ({"method": "mppi", "shrink_horizon": True}, "apply to TOPDM only"),
         ({"method": "mppi", "log_reward_weight": 0.1}, "apply to TOPDM only"),
         ({"method": "mppi", "lookahead": 5}, "apply to TOPDM only"),
@@ -331,8 +360,9 @@ def test_impossible_option_settings_are_refused_with_the_reason(settings, messag
     [
         preset("spline", horizon=4, knots=3, population=40, iterations=2, patience=1, budget_bank=True),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, shrink_horizon=True),
+        preset("icem", horizon=3, population=100, iterations=2, residual_weight=0.02),
     ],
-    ids=["spline", "icem+log+shrink"],
+    ids=["spline", "icem+log+shrink", "icem+residual"],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):
     reference = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=1)

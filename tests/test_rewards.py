@@ -93,6 +93,25 @@ def test_two_objects_sum_dense_and_need_both_for_success():
     np.testing.assert_array_equal(sparse.reward(np.stack([both_there, one_off]), goal), [0.0, -1.0])
 
 
+def test_residual_counts_each_objects_distances_in_units_of_the_success_tolerances():
+    catch = PoseReward("dense", 50.0, 0.2)  # pos_tolerance 0.01, rot_tolerance 0.1
+    goal = np.concatenate([pose([0, 0, 0]), pose([1, 1, 1])])
+    turned = quat_from_angle_axis(0.3, np.array([1.0, 2.0, -1.0]))
+    achieved = np.stack(
+        [
+            np.concatenate([pose([0.03, 0, 0.04]), pose([1, 1, 1])]),  # 5 cm out: 5 tolerances
+            np.concatenate([pose([0, 0, 0]), pose([1, 1, 1], turned)]),  # 0.3 rad turned: 3 tolerances
+            np.concatenate([pose([0.01, 0, 0]), pose([1, 1, 1.0], quat_from_angle_axis(0.1, np.array([0, 0, 1.0])))]),
+        ]
+    )
+    np.testing.assert_allclose(catch.residual(achieved, goal), [5.0, 3.0, 2.0])
+    # 1 cm and 0.1 rad weigh alike in the residual; the catch's reward weighs the 1 cm as much as 0.5 rad
+    one_cm, tenth_rad = pose([0.01, 0, 0]), pose([0, 0, 0], quat_from_angle_axis(0.1, np.array([0, 1.0, 0])))
+    single = PoseReward("dense", 50.0, 0.2)
+    assert single.residual(one_cm, pose([0, 0, 0])) == pytest.approx(single.residual(tenth_rad, pose([0, 0, 0])))
+    assert single.reward(one_cm, pose([0, 0, 0])) == pytest.approx(np.exp(-0.2 * 0.5))
+
+
 def test_dropped_object_scores_zero_when_a_floor_is_set():
     reward = PoseReward("dense", 20.0, 1.0, floor_z=0.0)
     goal = pose([1, 1, 0.1])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
@@ -48,6 +49,39 @@ def test_engine_equals_sequential_env_steps(env_id, chunk, nthread):
     np.testing.assert_array_equal(result.success, success)
     np.testing.assert_array_equal(result.states, states)
     assert not result.diverged.any()
+
+
+@pytest.mark.parametrize("env_id", ["EggCatchUnderarm-v0", "TwoEggCatchUnderArm-v0"])
+def test_residuals_are_each_steps_distances_from_success_in_tolerances(env_id):
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=1)
+    snapshot = env.get_state()
+    actions = np.random.default_rng(2).uniform(-1, 1, (3, 4, env.action_space.shape[0]))
+    with RolloutEngine(env.task, chunk=2, nthread=1) as engine:
+        result = engine.rollout(snapshot, actions, record_states=True, residuals=True)
+        plain = engine.rollout(snapshot, actions)
+    np.testing.assert_array_equal(result.rewards, plain.rewards)  # asking for residuals changes nothing else
+    assert plain.residuals is None
+    # the reference: each object's pose read from the recorded qpos, turned with MuJoCo's own quaternions
+    expected = np.zeros((3, 4))
+    for k, address in enumerate(env.task.object_qpos):
+        goal = env.goal[7 * k : 7 * k + 7]
+        for i, j in np.ndindex(3, 4):
+            q = result.states[i, j, 1 : 1 + env.model.nq][address]
+            relative, conjugate = np.zeros(4), np.zeros(4)
+            mujoco.mju_negQuat(conjugate, goal[3:])
+            mujoco.mju_mulQuat(relative, q[3:], conjugate)
+            d_rot = 2 * np.arccos(np.clip(relative[0], -1, 1))
+            expected[i, j] += np.linalg.norm(q[:3] - goal[:3]) / 0.01 + d_rot / 0.1
+    np.testing.assert_allclose(result.residuals, expected, rtol=1e-9)
+
+
+def test_a_task_without_a_goal_pose_has_no_residual_and_says_so():
+    env = gym.make("PenSpin-v0").unwrapped
+    env.reset(seed=0)
+    with RolloutEngine(env.task, chunk=1, nthread=1) as engine:
+        with pytest.raises(ValueError, match="has no goal pose, and a pose residual needs one"):
+            engine.rollout(env.get_state(), np.zeros((1, 1, 20)), residuals=True)
 
 
 def test_results_do_not_depend_on_thread_count_or_chunking():

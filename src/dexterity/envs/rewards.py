@@ -67,6 +67,13 @@ class PoseReward:
             reward = np.where(dropped, 0.0, reward)
         return reward, success
 
+    def residual(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """``sum_objects d_pos / pos_tolerance + d_rot / rot_tolerance``: how far every object is from
+        passing the success test, each distance in units of its own tolerance (1 cm and 0.1 rad weigh
+        alike, as the test weighs them, whatever the reward's ``pos_weight`` and ``scale``)."""
+        d_pos, d_rot = pose_distances(achieved, desired)
+        return np.sum(d_pos / self.pos_tolerance + d_rot / self.rot_tolerance, axis=-1)
+
     def succeeded(self, d_pos: np.ndarray, d_rot: np.ndarray) -> np.ndarray:
         """The success test on distances already computed (``(..., objects)``): every object within both."""
         return np.all((d_pos < self.pos_tolerance) & (d_rot < self.rot_tolerance), axis=-1)

@@ -176,6 +176,15 @@ class Task:
         )
         return reward, np.zeros_like(reward)
 
+    def residual(self, now, goal) -> np.ndarray:
+        """:meth:`PoseReward.residual` of the state reached by a step, for the rollout engine."""
+        if not self.spec.definition.has_goal:
+            raise ValueError(
+                f"the {self.spec.family} task has no goal pose, and a pose residual needs one:"
+                " plan it with residual_weight 0"
+            )
+        return self.pose_reward.residual(now["qpos"][..., self._achieved_index], goal)
+
     def outcome(self, now, before, goal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`evaluate` for the rollout engine; the suite's episodes never terminate."""
         reward, success = self.evaluate(now["qpos"], now["qvel"], now["site_xpos"], goal)

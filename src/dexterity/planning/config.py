@@ -95,6 +95,14 @@ class PlannerConfig:
     well turned they bring the object. Near the goal the reward's own term still decides when the
     weight is small. Needs the dense pose rewards (not sparse or pen-spin); a dropped object's reward of 0
     counts as the log of the smallest float (``planner.DROPPED_REWARD``)."""
+    residual_weight: float = 0.0
+    """Subtracts this times the sum over the horizon of the task's residual, ``sum_objects d_pos /
+    pos_tolerance + d_rot / rot_tolerance`` (:meth:`PoseReward.residual`), from a rollout's score: the
+    success test's own distances, each in units of its tolerance. Like the log reward it ranks the
+    rollouts far from the goal by how far and how turned they leave the object, but it weighs 1 cm as
+    much as 0.1 rad, as the success test does, where the catches' reward ``exp(-0.2 (50 d_pos +
+    d_rot))`` weighs 1 cm as much as 0.5 rad (the hand-overs' as 0.2), so a plan that holds a caught
+    egg in place but turned 1.5 rad scores nearly as well as one that turns it. Needs goal poses."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
@@ -166,8 +174,9 @@ class PlannerConfig:
             problems.append(f"horizon_noise_growth must be non-negative, got {self.horizon_noise_growth}")
         if not 0.0 <= self.explore_frac <= 1.0:
             problems.append(f"explore_frac must lie in [0, 1], got {self.explore_frac}")
-        if self.log_reward_weight < 0:
-            problems.append(f"log_reward_weight must be non-negative, got {self.log_reward_weight}")
+        for name in ("log_reward_weight", "residual_weight"):
+            if getattr(self, name) < 0:
+                problems.append(f"{name} must be non-negative, got {getattr(self, name)}")
         if self.patience < 0 or self.keep_elites < 0 or self.lookahead < 0:
             problems.append("patience, keep_elites and lookahead must be non-negative")
         if self.budget_bank and self.patience == 0:
@@ -265,6 +274,7 @@ SAMPLE_EFFICIENCY = (
     "lookahead",
     "shrink_horizon",
     "log_reward_weight",
+    "residual_weight",
     "patience",
     "stop_when_held",
     "budget_bank",

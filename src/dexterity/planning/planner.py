@@ -55,10 +55,13 @@ def scores(
     diverged: np.ndarray,
     config: PlannerConfig,
     terminated: np.ndarray | None = None,
+    residuals: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``sum_j r_j s_j (+ sum_j success_j s_{tau-1-j}) (+ w sum_j log(r_j) s_j)``; diverged rows score -inf.
+    """``sum_j r_j s_j (+ sum_j success_j s_{tau-1-j}) (+ w sum_j log(r_j) s_j) (- w' sum_j residual_j s_j)``;
+    diverged rows score -inf.
 
     With ``mask_after_termination``, a row's rewards after its first terminating step count 0.
+    ``residuals`` (the task's, per row and step) are needed when ``residual_weight`` is on.
     """
     weights = step_weights(rewards.shape[1], config.tau_scaler)
     if config.mask_after_termination and terminated is not None:
@@ -67,6 +70,10 @@ def scores(
     total = rewards @ weights
     if config.log_reward_weight:
         total = total + config.log_reward_weight * (log_rewards(rewards, diverged) @ weights)
+    if config.residual_weight:
+        if residuals is None:
+            raise ValueError("residual_weight needs the rollouts' residuals (RolloutEngine.rollout(residuals=True))")
+        total = total - config.residual_weight * (np.where(diverged[:, None], 0.0, residuals) @ weights)
     if config.success_bonus:
         total = total + success @ weights[::-1]
     return np.where(diverged, -np.inf, total)
@@ -173,10 +180,12 @@ class Planner:
         means = z if self._expand is None else np.clip(np.einsum("hk,nku->nhu", self._expand, z), -1.0, 1.0)
         actions = couple(means[:, :steps], previous, has_previous, self.config.beta)
         start = time.perf_counter()
-        result = self.engine.rollout(snapshot, actions)
+        result = self.engine.rollout(snapshot, actions, residuals=bool(self.config.residual_weight))
         self._rollout_seconds += time.perf_counter() - start
         self._simulated += actions.shape[0] * actions.shape[1]
-        row_scores = scores(result.rewards, result.success, result.diverged, self.config, result.terminated)
+        row_scores = scores(
+            result.rewards, result.success, result.diverged, self.config, result.terminated, result.residuals
+        )
         return actions, row_scores, result.success
 
     def _noise(self, shape: tuple[int, ...]) -> np.ndarray:

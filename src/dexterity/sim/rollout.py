@@ -45,6 +45,9 @@ class RolloutTask(Protocol):
         """``(reward, success, terminated)`` of each row's step."""
         ...
 
+    # optional: ``residual(now, goal)``, each row's distance from success (goal-pose tasks only),
+    # which the engine evaluates only when a rollout asks for residuals
+
 
 @dataclass(frozen=True)
 class RolloutResult:
@@ -60,6 +63,7 @@ class RolloutResult:
     terminated: np.ndarray
     diverged: np.ndarray
     states: np.ndarray | None = None
+    residuals: np.ndarray | None = None
 
 
 class RolloutEngine:
@@ -94,11 +98,16 @@ class RolloutEngine:
     def close(self) -> None:
         self._batch = None  # type: ignore[assignment]
 
-    def rollout(self, snapshot: Snapshot, actions: np.ndarray, record_states: bool = False) -> RolloutResult:
+    def rollout(
+        self, snapshot: Snapshot, actions: np.ndarray, record_states: bool = False, residuals: bool = False
+    ) -> RolloutResult:
         """Run every row of ``actions (N, tau, nu)`` (environment actions) from ``snapshot``."""
         actions = self._checked(snapshot, actions)
+        if residuals and not hasattr(self.task, "residual"):
+            raise ValueError(f"{type(self.task).__name__} defines no residual: plan it with residual_weight 0")
         n, tau, _ = actions.shape
-        out = {key: np.empty((n, tau)) for key in ("rewards", "success", "terminated")}
+        keys = ("rewards", "success", "terminated", "residuals") if residuals else ("rewards", "success", "terminated")
+        out = {key: np.empty((n, tau)) for key in keys}
         diverged = np.zeros(n, dtype=bool)
         states = np.empty((n, tau, state_size(self.task.model))) if record_states else None
         for start in range(0, n, self.chunk):
@@ -107,7 +116,9 @@ class RolloutEngine:
             chunk_states = None if states is None else states[rows]
             self._run_chunk(snapshot, actions[rows], chunk_out, diverged[rows], chunk_states)
         self.steps_simulated += n * tau
-        return RolloutResult(out["rewards"], out["success"], out["terminated"] > 0, diverged, states)
+        return RolloutResult(
+            out["rewards"], out["success"], out["terminated"] > 0, diverged, states, out.get("residuals")
+        )
 
     def _run_chunk(self, snapshot, actions, out, diverged, states) -> None:
         batch, m, task = self._batch, len(actions), self.task
@@ -127,6 +138,8 @@ class RolloutEngine:
             now = {name: field[:m] for name, field in self._fields.items()}
             reward, success, terminated = task.outcome(now, before, goal)
             out["rewards"][:, step], out["success"][:, step], out["terminated"][:, step] = reward, success, terminated
+            if "residuals" in out:
+                out["residuals"][:, step] = task.residual(now, goal)
             before = {name: now[name].copy() for name in task.fields_before}
             diverged |= batch.warning[:m, :, _MJ_WARNING_NUMBER].sum(axis=1) > warnings
             diverged |= ~(np.isfinite(now["qpos"]).all(axis=1) & np.isfinite(now["qvel"]).all(axis=1))
