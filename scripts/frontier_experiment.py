@@ -5,7 +5,7 @@
         --methods adaptive spline+knots=0 --budgets 0.5e6 --seeds 1
     .venv/bin/python scripts/frontier_experiment.py --results results/generalisation \\
         --generalisation --methods icem --budgets 0.5e6 --seeds 3
-    .venv/bin/python scripts/frontier_experiment.py --results results/frontier --summarise-folder
+    .venv/bin/python scripts/frontier_experiment.py --results results/frontier --summarise-folder --markdown
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier \\
         --paired icem+log_reward_weight=0.1@0.5M icem@0.5M
 
@@ -13,7 +13,8 @@ Plans every task x method x budget x seed as Ray tasks of ``--threads`` CPUs on 
 ``--ray ADDRESS``), resuming every run from its file, then writes ``summary.json`` and
 ``frontier.png`` into ``--results`` and prints the table. ``--summarise-folder`` plans nothing: it
 summarises every finished run in the folder afresh. ``--paired`` plans nothing either: it compares
-two of the summary's points on the seeds both have run.
+two of the summary's points on the seeds both have run. ``--markdown`` prints the table seed by seed
+in Markdown, as the README's tables are.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from dexterity.experiments.frontier import (
     GENERALISATION_TASKS,
     METHODS,
     format_points,
+    markdown_points,
     read_points,
     run_frontier,
     summarise_folder,
@@ -68,7 +70,9 @@ def main(argv: list[str] | None = None) -> int:
         metavar=("METHOD", "AGAINST"),
         help="plan nothing: compare two points of the summary (method or method@budget) on their common seeds",
     )
+    parser.add_argument("--markdown", action="store_true", help="print the points as a Markdown table, seed by seed")
     args = parser.parse_args(argv)
+    show = markdown_points if args.markdown else format_points
     if args.paired:
         try:
             print(format_pairings(paired(read_points(args.results), *args.paired)))
@@ -82,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2
-        print(format_points(points))
+        print(show(points))
         for why, names in left_out.items():
             print(f"left out, {why}: {', '.join(names)}")
         return 0
@@ -103,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    print(format_points(points))
+    print(show(points))
     return 0
 
 

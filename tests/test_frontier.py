@@ -11,6 +11,7 @@ from dexterity.experiments.frontier import (
     Point,
     format_points,
     frontier_runs,
+    markdown_points,
     run_frontier,
     wilson_interval,
 )
@@ -276,6 +277,19 @@ def test_the_goal_is_not_judged_from_fewer_than_ten_seeds():
     one = Point("EggHandOver-v0", "adaptive", 0.5e6, [0], [True], [26.6], [1], [1.0])
     assert one.meets_goal() is None
     assert "-" in format_points([one]).splitlines()[-1].split()
+
+
+def test_the_markdown_table_lists_every_seed_and_the_share_of_the_authors_return():
+    # EggHandOver: the authors solve 53 of 54 (98%) with a mean return of 26.6
+    point = Point("EggHandOver-v0", "icem+log_reward_weight=0.1", 0.5e6, [3, 4], [False, True], [17.0, 29.1],
+                  [400_000, 480_000], [540.0, 720.0])  # fmt: skip
+    header, rule, row = markdown_points([point]).splitlines()
+    assert header.count("|") == rule.count("|") == row.count("|") == 11
+    assert row.split(" | ")[1:] == [
+        "`icem+log_reward_weight=0.1`", "0.5M", "1/2", "9%-91%", "23.1 (87%)", "3: 17.0, 4: 29.1✓", "10", "0.44",
+        "98%, 26.6 |",
+    ]  # fmt: skip
+    assert row.startswith("| EggHandOver |")
 
 
 def test_a_summary_keeps_the_seeds_of_earlier_calls_when_a_call_plans_other_seeds():

@@ -476,6 +476,37 @@ def format_points(points: Sequence[Point]) -> str:
     return columns(header, rows)
 
 
+def markdown_points(points: Sequence[Point]) -> str:
+    """The points as a Markdown table with every seed's return (✓ solved), for a README or an issue:
+    a table pasted from here cannot drift from the files, as one typed by hand can."""
+    lines = [
+        "| task | planner | budget | solved | 95% interval | mean return (of the authors') | per seed, ✓ solved"
+        " | median min / episode | M steps / episode | authors |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for p in points:
+        ref = AUTHORS.get(p.env_id)
+        low, high = p.success_interval
+        share = "" if ref is None else f" ({p.mean_return / ref.mean_return:.0%})"
+        per_seed = ", ".join(
+            f"{seed}: {value:.1f}{'✓' if solved else ''}" for seed, value, solved in zip(p.seeds, p.returns, p.solved)
+        )
+        cells = [
+            p.env_id.removesuffix("-v0"),
+            f"`{p.method}`",
+            budget_label(p.budget),
+            f"{sum(p.solved)}/{len(p.solved)}",
+            f"{low:.0%}-{high:.0%}",
+            f"{p.mean_return:.1f}{share}",
+            per_seed,
+            f"{np.median(p.seconds) / 60:.0f}",
+            f"{np.mean(p.sim_steps) / 1e6:.2f}",
+            "-" if ref is None else f"{ref.success_rate:.0%}, {ref.mean_return:.1f}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 RATED_SEEDS = 5
 """Seeds a point needs before the figure draws its success interval and count (fewer: a screen)."""
 
