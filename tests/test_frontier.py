@@ -340,6 +340,23 @@ def test_phase_timing_traces_an_episode_step_by_step(scdm_data, capsys, load_scr
     assert steps[0][-2] == "100"
 
 
+def test_a_run_that_an_interrupted_call_finished_joins_the_summary_of_the_next_call(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    # the call that planned this episode was stopped after it finished and before it summarised
+    name = "PenHandOver-v0_icem+log_reward_weight=0.1@0.5M_seed1.npz"
+    shutil.copy(Path(__file__).resolve().parents[1] / "results/frontier" / name, tmp_path / name)
+    run_frontier(tmp_path, ["EggHandOver-v0"], ["quick"], [300], [0], progress=False, overrides={"horizon": 2},
+                 episode_steps=2)  # fmt: skip
+    rows = json.loads((tmp_path / "summary.json").read_text())["rows"]
+    assert [(r["env_id"], r["method"], r["seeds"]) for r in rows] == [
+        ("EggHandOver-v0", "quick", [0]),
+        ("PenHandOver-v0", "icem+log_reward_weight=0.1", [1]),
+    ]
+    assert rows[1]["solved"] == [True] and round(rows[1]["returns"][0], 2) == 12.22  # as its log printed
+
+
 def test_a_folder_is_summarised_afresh_from_its_files_naming_what_it_leaves_out(tmp_path, ctrl_c_at_step):
     import shutil
     from pathlib import Path

@@ -173,8 +173,9 @@ def run_frontier(
     With ``plan=False`` nothing is planned: the summary and figure hold the runs finished so far
     (an interrupted experiment's state, to look at while the rest waits). The folder's summary
     accumulates: points of other tasks, methods or budgets summarised there before are kept, so
-    screening one more method beside a confirmation does not drop the confirmation; the points
-    summarised now replace their earlier selves. The returned points are this call's.
+    screening one more method beside a confirmation does not drop the confirmation, and so are the
+    runs finished by a call interrupted before it summarised them; the points summarised now replace
+    their earlier selves. The returned points are this call's.
     """
     out = Path(out)
     planned = frontier_runs(tasks, methods, budgets, seeds, overrides, episode_steps, per_50_steps)
@@ -182,8 +183,18 @@ def run_frontier(
         return _summarise_finished(out, [(item, _finished(item[0], out)) for item in planned], merge=True)
     demos = plan_runs([run for run, _, _ in planned], out, threads, progress, ray)
     points = summarise_points(demos, [(method, budget) for _, method, budget in planned])
-    _write(out, merged_points(read_points(out), points))
+    _write(out, merged_points(merged_points(read_points(out), _unsummarised(out, planned)), points))
     return points
+
+
+def _unsummarised(out: Path, planned: list[tuple[Run, str, float]]) -> list[Point]:
+    """The points of the finished frontier runs in ``out`` other than ``planned``: runs that an
+    interrupted call finished but never summarised, which would otherwise stay out of the summary
+    until ``--summarise-folder``."""
+    names = {run.path(out).name for run, _, _ in planned}
+    others = [item for item in folder_runs(out)[0] if item[0].path(out).name not in names]
+    finished = [(item, demo) for item in others if (demo := _finished(item[0], out)) is not None]
+    return summarise_points([demo for _, demo in finished], [(method, budget) for (_, method, budget), _ in finished])
 
 
 RUN_FILE = re.compile(r"(?P<env_id>[^_]+)_(?P<method>.+)@(?P<budget>[0-9.e+-]+)M_seed(?P<seed>[0-9]+)\.npz")
