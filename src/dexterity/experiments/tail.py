@@ -1,0 +1,193 @@
+"""An episode's last steps planned again from its recorded state, once per arm: a paired test of an
+option that acts only near an episode's end.
+
+``shrink_horizon`` changes nothing until a plan's horizon first passes the time limit (the last
+``horizon - 1`` steps). Planning whole episodes to measure it spends most of the compute on steps
+it leaves alone, and the episodes' own spread drowns a difference confined to their end. Here each
+recorded episode is restored at step ``start`` and its remaining steps are planned again by every
+arm from that same state, with the same random stream and the executed action before it, so the
+arms differ in the option and in nothing else. A finished file keeps no planner state, so every arm
+starts cold there (no carried plan, no banked iterations): the arms are compared with each other,
+not with the episode as first planned.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dexterity.data.demonstration import Demonstration, load_demonstration
+from dexterity.envs.registry import make_planning_env
+from dexterity.evaluation import columns
+from dexterity.experiments.paired import mcnemar_p
+from dexterity.files import atomic_write_json
+from dexterity.overrides import parse_overrides
+from dexterity.planning.config import PlannerConfig
+from dexterity.planning.planner import Planner
+from dexterity.sim.rollout import RolloutEngine
+from dexterity.sim.state import Snapshot
+
+BASE = "as planned"
+"""The arm that replans with the episode's own configuration."""
+
+
+@dataclass(frozen=True)
+class Tail:
+    """One arm's replanning of one episode from ``start`` to its end."""
+
+    source: str  # the episode's file name
+    env_id: str
+    seed: int
+    arm: str
+    start: int
+    rewards: list[float]
+    success: list[bool]
+    sim_steps: list[int]
+    seconds: float
+
+    @property
+    def solved(self) -> bool:
+        """Success at the episode's last step, as a trajectory's success is counted."""
+        return bool(self.success[-1])
+
+
+def episode_config(demo: Demonstration) -> PlannerConfig:
+    """The planner configuration a demonstration records (every field :meth:`PlannerConfig.record` keeps)."""
+    names = {f.name for f in dataclasses.fields(PlannerConfig)}
+    return PlannerConfig(**{key: value for key, value in demo.config.items() if key in names})
+
+
+def arm_config(demo: Demonstration, arm: str) -> PlannerConfig:
+    """The episode's configuration with ``arm``'s ``KEY=VALUE+...`` overrides (none for :data:`BASE`)."""
+    config = episode_config(demo)
+    return config if arm == BASE else config.with_overrides(**parse_overrides(arm.split("+")))
+
+
+def _tail_rng(seed: int, start: int) -> np.random.Generator:
+    """One stream per episode and start, the same for every arm (the pairing), apart from the runner's."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2, start)))
+
+
+def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Tail:
+    """Steps ``start`` to the end of ``demo`` planned again by ``arm`` from the state its step ``start - 1`` left."""
+    steps = int(demo.config.get("episode_steps", demo.steps))
+    if not 0 < start < steps or demo.steps != steps:
+        raise ValueError(f"start must lie inside a finished episode of {steps} steps, got {start} ({demo.steps} done)")
+    config = arm_config(demo, arm)
+    config.check_episode(steps)
+    env = make_planning_env(demo.env_id)
+    env.reset(seed=demo.seed)
+    if not np.array_equal(env.goal, demo.goal):
+        raise ValueError(f"{demo.env_id} seed {demo.seed} resets to another goal than the episode's")
+    env.set_state(Snapshot(demo.states[start - 1], demo.goal, start))
+    rewards, success, sim_steps = [], [], []
+    began = time.perf_counter()
+    with RolloutEngine(env.task, chunk=min(config.population, 1024), nthread=nthread) as engine:
+        planner = Planner(config, engine, steps, _tail_rng(demo.seed, start))
+        planner.previous_action = np.asarray(demo.actions[start - 1], dtype=np.float64).copy()
+        planner.has_previous_action = True
+        for t in range(start, steps):
+            action, stats = planner.plan(env.get_state(), t)
+            _, reward, _, _, info = env.step(action)
+            rewards.append(float(reward))
+            success.append(bool(info["is_success"]))
+            sim_steps.append(int(stats.simulated_steps))
+    return Tail(
+        source="",
+        env_id=demo.env_id,
+        seed=demo.seed,
+        arm=arm,
+        start=start,
+        rewards=rewards,
+        success=success,
+        sim_steps=sim_steps,
+        seconds=time.perf_counter() - began,
+    )
+
+
+def tail_path(out: str | os.PathLike, source: str | os.PathLike, arm: str, start: int) -> Path:
+    """``{out}/{episode}@{start}_{arm}.json``: the file one arm's replanning of one episode owns."""
+    return Path(out) / f"{Path(source).stem}@{start}_{arm.replace(' ', '-')}.json"
+
+
+def replan_tail(source: str, arm: str, before_end: int, out: str, nthread: int = 1) -> Tail:
+    """:func:`plan_tail` of the episode at ``source`` over its last ``before_end`` steps, kept in
+    :func:`tail_path` (a finished arm is read back, not planned again)."""
+    demo = load_demonstration(source)
+    start = demo.steps - before_end
+    path = tail_path(out, source, arm, start)
+    if path.exists():
+        return Tail(**json.loads(path.read_text()))
+    tail = dataclasses.replace(plan_tail(demo, arm, start, nthread), source=Path(source).name)
+    atomic_write_json(path, dataclasses.asdict(tail))
+    return tail
+
+
+def read_tails(out: str | os.PathLike) -> list[Tail]:
+    """Every arm's replanning kept in ``out``, in file-name order."""
+    return [Tail(**json.loads(path.read_text())) for path in sorted(Path(out).glob("*.json"))]
+
+
+@dataclass(frozen=True)
+class TailPair:
+    """Two arms on the episodes both replanned, grouped under ``group``."""
+
+    group: str
+    sources: list[str]
+    solved: list[bool]
+    against_solved: list[bool]
+    returns: list[float]
+    against_returns: list[float]
+
+
+def pair_tails(tails: Sequence[Tail], arm: str, against: str = BASE) -> list[TailPair]:
+    """``arm`` against ``against`` per task and over every task (group ``all``), on the episodes both ran."""
+    by_key = {(t.source, t.start, t.arm): t for t in tails}
+    keys = sorted({(t.env_id, t.source, t.start) for t in tails})
+    both = [(e, by_key[(s, st, arm)], by_key[(s, st, against)]) for e, s, st in keys if (s, st, arm) in by_key
+            and (s, st, against) in by_key]  # fmt: skip
+    groups = sorted({e for e, _, _ in both})
+    pairs = []
+    for group in [*groups, "all"]:
+        chosen = [(a, b) for e, a, b in both if group in (e, "all")]
+        if chosen:
+            pairs.append(
+                TailPair(
+                    group,
+                    [a.source for a, _ in chosen],
+                    [a.solved for a, _ in chosen],
+                    [b.solved for _, b in chosen],
+                    [float(np.sum(a.rewards)) for a, _ in chosen],
+                    [float(np.sum(b.rewards)) for _, b in chosen],
+                )
+            )
+    return pairs
+
+
+def format_tail_pairs(pairs: Sequence[TailPair], arm: str, against: str = BASE) -> str:
+    """One line per group: episodes, solved by each arm, won-lost, McNemar's p, mean return of the tail."""
+    rows = []
+    for p in pairs:
+        wins = sum(a and not b for a, b in zip(p.solved, p.against_solved))
+        losses = sum(b and not a for a, b in zip(p.solved, p.against_solved))
+        rows.append(
+            [
+                p.group,
+                str(len(p.sources)),
+                f"{sum(p.solved)}",
+                f"{sum(p.against_solved)}",
+                f"{wins}-{losses}",
+                f"{mcnemar_p(wins, losses):.2f}",
+                f"{np.mean(p.returns):.2f}",
+                f"{np.mean(p.against_returns):.2f}",
+            ]
+        )
+    header = ["group", "episodes", f"solved: {arm}", f"{against}", "won-lost", "p", "tail return", "against"]
+    return columns(header, rows)

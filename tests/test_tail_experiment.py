@@ -1,0 +1,88 @@
+"""Replanning an episode's last steps: the arms start from one state and one stream and differ only in their option."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dexterity.experiments import tail as tail_module
+from dexterity.experiments.tail import BASE, Tail, pair_tails, plan_tail, read_tails, replan_tail
+from dexterity.planning.config import preset
+from dexterity.planning.runner import plan_episode
+
+STEPS = 5
+CONFIG = preset("quick", horizon=3, population=20, iterations=2, schedule="constant")
+
+
+@pytest.fixture(scope="module")
+def episode(tmp_path_factory):
+    path = tmp_path_factory.mktemp("episode") / "EggHandOver-v0_tiny_seed3.npz"
+    plan_episode("EggHandOver-v0", CONFIG, seed=3, episode_steps=STEPS, checkpoint=path, progress=False, nthread=1)
+    return path
+
+
+def test_the_arms_share_the_first_step_and_shrinking_rolls_out_only_the_steps_left(episode):
+    from dexterity.data.demonstration import load_demonstration
+
+    demo = load_demonstration(episode)
+    start = STEPS - CONFIG.horizon  # the first plan's horizon ends with the episode: shrinking changes nothing yet
+    base, shrunk = plan_tail(demo, BASE, start), plan_tail(demo, "shrink_horizon=True", start)
+    assert base.rewards[0] == shrunk.rewards[0] and base.success[0] == shrunk.success[0]
+    # 20 rows x 2 iterations, over 3, 3, 3 steps as planned; over the 3, 2, 1 steps left when shrunk
+    assert base.sim_steps == [20 * 2 * 3] * 3
+    assert shrunk.sim_steps == [20 * 2 * 3, 20 * 2 * 2, 20 * 2 * 1]
+    assert base.rewards[1:] != shrunk.rewards[1:]
+    again = plan_tail(demo, BASE, start)  # deterministic: the pairing rests on it
+    assert (again.rewards, again.success, again.sim_steps) == (base.rewards, base.success, base.sim_steps)
+
+
+def test_a_finished_arm_is_read_back_not_planned_again(episode, tmp_path, monkeypatch):
+    first = replan_tail(str(episode), "shrink_horizon=True", 2, str(tmp_path))
+    assert first.source == episode.name and first.start == STEPS - 2 and len(first.rewards) == 2
+    monkeypatch.setattr(tail_module, "plan_tail", lambda *a, **k: pytest.fail("a finished arm was planned again"))
+    assert replan_tail(str(episode), "shrink_horizon=True", 2, str(tmp_path)) == first
+    assert read_tails(tmp_path) == [first]
+    assert json.loads(next(tmp_path.glob("*.json")).read_text())["arm"] == "shrink_horizon=True"
+
+
+@pytest.mark.parametrize(
+    ("arm", "start", "message"),
+    [("shrink_horizon=True", 0, "start must lie inside"), ("shrink_horizon=True", STEPS, "start must lie inside"),
+     ("shrink-the-horizon=True", 2, "unknown planner setting")],
+)  # fmt: skip
+def test_impossible_tails_are_refused_with_the_reason(episode, arm, start, message):
+    from dexterity.data.demonstration import load_demonstration
+
+    with pytest.raises(ValueError, match=message):
+        plan_tail(load_demonstration(episode), arm, start)
+
+
+def test_pairs_count_each_task_and_all_of_them_on_the_episodes_both_arms_ran():
+    def tail(env_id, seed, arm, solved, total):
+        return Tail(f"{env_id}_x_seed{seed}.npz", env_id, seed, arm, 40, [total / 2, total / 2], [False, solved],
+                    [1, 1], 1.0)  # fmt: skip
+
+    tails = [
+        tail("A-v0", 0, BASE, False, 1.0), tail("A-v0", 0, "s", True, 2.0),
+        tail("A-v0", 1, BASE, True, 1.0), tail("A-v0", 1, "s", True, 1.0),
+        tail("B-v0", 0, BASE, True, 3.0), tail("B-v0", 0, "s", False, 1.0),
+        tail("B-v0", 1, BASE, True, 3.0),  # its other arm has not run: left out of the pairing
+    ]  # fmt: skip
+    pairs = {p.group: p for p in pair_tails(tails, "s")}
+    assert list(pairs) == ["A-v0", "B-v0", "all"]
+    assert (pairs["A-v0"].solved, pairs["A-v0"].against_solved) == ([True, True], [False, True])
+    assert (pairs["B-v0"].solved, pairs["B-v0"].against_solved) == ([False], [True])
+    assert len(pairs["all"].sources) == 3 and np.mean(pairs["all"].returns) == pytest.approx(4.0 / 3)
+
+
+def test_the_script_replans_each_arm_once_and_pairs_them(episode, tmp_path, capsys, load_script):
+    script = load_script("tail_experiment")
+    arguments = ["--results", str(tmp_path), "--episodes", str(episode), "--arms", "shrink_horizon=True",
+                 "--before-end", "2"]  # fmt: skip
+    assert script.main(arguments) == 0
+    assert len(list(tmp_path.glob("*.json"))) == 2  # the episode as planned, and shrunk
+    table = capsys.readouterr().out.splitlines()
+    assert table[-2].split()[:2] == ["EggHandOver-v0", "1"] and table[-1].split()[:2] == ["all", "1"]
+    assert script.main(["--results", str(tmp_path), "--arms", "x=1", "--shard", "2/2"]) == 2
