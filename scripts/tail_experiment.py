@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--before-end", type=int, default=10, help="steps replanned at each episode's end")
     parser.add_argument("--threads", type=int, default=1, help="CPUs per replanning")
     parser.add_argument("--ray", default="none", help="Ray address ('local': this machine); 'none' plans here")
-    parser.add_argument("--shard", default="0/1", help="K/N: every N-th job from the K-th (processes side by side)")
+    parser.add_argument("--shard", default="0/1", help="K/N: every N-th episode from the K-th (processes side by side)")
     parser.add_argument("--summarise-only", action="store_true")
     args = parser.parse_args(argv)
     try:
@@ -46,11 +46,11 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         # seed-major order, so a run stopped part-way has covered the tasks and planners alike
         sources.sort(key=lambda path: (int(path.rsplit("seed", 1)[1].split(".")[0]), path))
-        jobs = [
+        jobs = [  # a shard replans every arm of its episodes, so its pairs are complete as it goes
             {"source": s, "arm": arm, "before_end": args.before_end, "out": args.results, "nthread": args.threads}
-            for s in sources
+            for s in sources[shard::shards]
             for arm in (BASE, *args.arms)
-        ][shard::shards]
+        ]
         map_runs(replan_tail, jobs, args.threads, None if args.ray == "none" else args.ray,
                  describe=lambda t: f"{t.source} from step {t.start}, {t.arm}: solved {t.solved}, tail return"
                  f" {sum(t.rewards):.2f}", desc=f"{len(jobs)} tails")  # fmt: skip
