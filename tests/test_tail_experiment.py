@@ -38,6 +38,25 @@ def test_the_arms_share_the_first_step_and_shrinking_rolls_out_only_the_steps_le
     assert (again.rewards, again.success, again.sim_steps) == (base.rewards, base.success, base.sim_steps)
 
 
+def test_the_warm_start_is_the_executed_actions_uncoupled(episode):
+    from dexterity.coupling import couple_sequence
+    from dexterity.data.demonstration import load_demonstration
+    from dexterity.experiments.tail import warm_start
+
+    demo = load_demonstration(episode)
+    actions = np.asarray(demo.actions)
+    means = warm_start(demo, CONFIG, 2)  # the plan from step 1: steps 1, 2, 3 of the episode
+    assert means.shape == (CONFIG.horizon, actions.shape[1])
+    recoupled = couple_sequence(means[None], actions[0][None], np.array([True]), CONFIG.beta)[0]
+    # a dimension whose mean was clipped (a jump the coupling could not make) differs from then on
+    inside = np.cumprod(np.abs((actions[1:4] - (1 - CONFIG.beta) * actions[0:3]) / CONFIG.beta) <= 1, axis=0) > 0
+    assert inside.mean() > 0.5
+    np.testing.assert_allclose(recoupled[inside], actions[1:4][inside], atol=1e-12)
+    late = warm_start(demo, CONFIG, STEPS - 1)  # steps 3, 4, then past the end: the last action held
+    np.testing.assert_array_equal(late[2], np.clip(actions[-1], -1, 1))
+    assert warm_start(demo, CONFIG, 1) is None and warm_start(demo, preset("spline"), 2) is None
+
+
 def test_a_finished_arm_is_read_back_not_planned_again(episode, tmp_path, monkeypatch):
     first = replan_tail(str(episode), "shrink_horizon=True", 2, str(tmp_path))
     assert first.source == episode.name and first.start == STEPS - 2 and len(first.rewards) == 2

@@ -7,8 +7,8 @@ it leaves alone, and the episodes' own spread drowns a difference confined to th
 recorded episode is restored at step ``start`` and its remaining steps are planned again by every
 arm from that same state, with the same random stream and the executed action before it, so the
 arms differ in the option and in nothing else. A finished file keeps no planner state, so every arm
-starts cold there (no carried plan, no banked iterations): the arms are compared with each other,
-not with the episode as first planned.
+is warm-started from the actions the episode went on to execute (:func:`warm_start`), with no banked
+iterations: the arms are compared with each other, not with the episode as first planned.
 """
 
 from __future__ import annotations
@@ -70,6 +70,21 @@ def arm_config(demo: Demonstration, arm: str) -> PlannerConfig:
     return config if arm == BASE else config.with_overrides(**parse_overrides(arm.split("+")))
 
 
+def warm_start(demo: Demonstration, config: PlannerConfig, start: int) -> np.ndarray | None:
+    """The means of the plan the episode executed from step ``start - 1`` on, what a planner at
+    ``start`` carries over: the recorded actions uncoupled, ``mu_s = (a_s - (1 - beta) a_{s-1}) / beta``,
+    held at the last one past the episode's end. None where there is nothing to carry (no carry-over,
+    spline knots, or no action before ``start - 1``), and the arms then start from fresh noise."""
+    if not config.carry_over or config.knots or start < 2:
+        return None
+    actions = np.asarray(demo.actions, dtype=np.float64)
+    length = config.horizon + config.lookahead
+    executed = actions[start - 1 : start - 1 + length]
+    means = (executed - (1.0 - config.beta) * actions[start - 2 : start - 2 + len(executed)]) / config.beta
+    held = np.broadcast_to(actions[-1], (length - len(means), actions.shape[1]))  # mu = a holds a constant
+    return np.clip(np.concatenate([means, held]), -1.0, 1.0)
+
+
 def _tail_rng(seed: int, start: int) -> np.random.Generator:
     """One stream per episode and start, the same for every arm (the pairing), apart from the runner's."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2, start)))
@@ -93,6 +108,9 @@ def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Ta
         planner = Planner(config, engine, steps, _tail_rng(demo.seed, start))
         planner.previous_action = np.asarray(demo.actions[start - 1], dtype=np.float64).copy()
         planner.has_previous_action = True
+        planner.previous_best = warm_start(demo, config, start)
+        if config.keep_elites and planner.previous_best is not None:
+            planner.previous_elites = planner.previous_best[None].copy()
         for t in range(start, steps):
             action, stats = planner.plan(env.get_state(), t)
             _, reward, _, _, info = env.step(action)
