@@ -105,7 +105,9 @@ def main(argv: list[str] | None = None) -> int:
         f"  ends {'/'.join(OUTCOMES)}  turning ends: twist/tilt rad"
     )
     for group in args.groups:
-        paths = expand_paths(sorted(glob.glob(group)) or [group], (".npz", ".pkl"))
+        # a glob over a folder of running runs also matches their ``.npz.lock`` files: episodes only
+        matched = sorted(path for path in glob.glob(group) if path.endswith((".npz", ".pkl")))
+        paths = expand_paths(matched or [group], (".npz", ".pkl"))
         phases = [phase_costs(read_any_demonstration(p)) for p in paths]
         arrived = [p["arrived_at_step"] for p in phases if p["arrived_at_step"] is not None]
         solved = [p["first_success_at_step"] for p in phases if p["first_success_at_step"] is not None]

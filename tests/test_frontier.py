@@ -230,6 +230,19 @@ def test_phase_timing_splits_the_simulated_steps_at_arrival_and_first_success(ca
     assert shares == "/".join(f"{100 * s / steps.sum():.0f}" for s in expected)
 
 
+def test_phase_timing_reads_the_episodes_a_glob_matches_and_not_the_lock_files_beside_them(
+    tmp_path, capsys, load_script
+):
+    import shutil
+    from pathlib import Path
+
+    source = Path(__file__).resolve().parents[1] / "results/topdm-quick-egg/EggHandOver-v0_quick_seed0.npz"
+    shutil.copy(source, tmp_path / source.name)
+    (tmp_path / "EggHandOver-v0_quick_seed1.npz.lock").write_text("pid 1\nhost elsewhere\n")  # a run going on
+    assert load_script("phase_timing").main([str(tmp_path / "EggHandOver-v0_quick*")]) == 0
+    assert capsys.readouterr().out.splitlines()[1].split()[1:4] == ["1", "1", "1"]  # one episode, arrived, solved
+
+
 def test_summarising_a_folder_without_finished_runs_says_so(tmp_path):
     with pytest.raises(ValueError, match="no finished run"):
         run_frontier(tmp_path, tasks=["EggHandOver-v0"], methods=["quick"], budgets=[1e5], seeds=[0], plan=False)
