@@ -106,11 +106,17 @@ def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Ta
     began = time.perf_counter()
     with RolloutEngine(env.task, chunk=min(config.population, 1024), nthread=nthread) as engine:
         planner = Planner(config, engine, steps, _tail_rng(demo.seed, start))
-        planner.previous_action = np.asarray(demo.actions[start - 1], dtype=np.float64).copy()
-        planner.has_previous_action = True
-        planner.previous_best = warm_start(demo, config, start)
-        if config.keep_elites and planner.previous_best is not None:
-            planner.previous_elites = planner.previous_best[None].copy()
+        best = warm_start(demo, config, start)
+        planner.load_state_dict(
+            {
+                "previous_best": best,
+                "previous_elites": best[None] if config.keep_elites and best is not None else None,
+                "previous_action": demo.actions[start - 1],
+                "has_previous_action": True,
+                "bank": 0,
+                "rng": planner.rng.bit_generator.state,
+            }
+        )
         for t in range(start, steps):
             action, stats = planner.plan(env.get_state(), t)
             _, reward, _, _, info = env.step(action)
