@@ -24,14 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from dexterity.data.demonstration import Demonstration, load_demonstration
-from dexterity.envs.registry import make_planning_env
 from dexterity.evaluation import columns
 from dexterity.experiments.paired import mcnemar_p
 from dexterity.files import atomic_write_json
 from dexterity.overrides import parse_overrides
 from dexterity.planning.config import PlannerConfig
-from dexterity.planning.planner import Planner
-from dexterity.sim.rollout import RolloutEngine
+from dexterity.planning.runner import start_run
 from dexterity.sim.state import Snapshot
 
 BASE = "as planned"
@@ -97,15 +95,13 @@ def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Ta
         raise ValueError(f"start must lie inside a finished episode of {steps} steps, got {start} ({demo.steps} done)")
     config = arm_config(demo, arm)
     config.check_episode(steps)
-    env = make_planning_env(demo.env_id)
-    env.reset(seed=demo.seed)
-    if not np.array_equal(env.goal, demo.goal):
-        raise ValueError(f"{demo.env_id} seed {demo.seed} resets to another goal than the episode's")
-    env.set_state(Snapshot(demo.states[start - 1], demo.goal, start))
+    env, fresh, engine, planner = start_run(demo.env_id, config, demo.seed, steps, nthread)
     rewards, success, sim_steps = [], [], []
     began = time.perf_counter()
-    with RolloutEngine(env.task, chunk=min(config.population, 1024), nthread=nthread) as engine:
-        planner = Planner(config, engine, steps, _tail_rng(demo.seed, start))
+    try:
+        if not np.array_equal(fresh.goal, demo.goal):
+            raise ValueError(f"{demo.env_id} seed {demo.seed} resets to another goal than the episode's")
+        env.set_state(Snapshot(demo.states[start - 1], demo.goal, start))
         best = warm_start(demo, config, start)
         planner.load_state_dict(
             {
@@ -114,7 +110,7 @@ def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Ta
                 "previous_action": demo.actions[start - 1],
                 "has_previous_action": True,
                 "bank": 0,
-                "rng": planner.rng.bit_generator.state,
+                "rng": _tail_rng(demo.seed, start).bit_generator.state,
             }
         )
         for t in range(start, steps):
@@ -123,6 +119,8 @@ def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Ta
             rewards.append(float(reward))
             success.append(bool(info["is_success"]))
             sim_steps.append(int(stats.simulated_steps))
+    finally:
+        engine.close()
     return Tail(
         source="",
         env_id=demo.env_id,
