@@ -39,9 +39,10 @@ def paper_episode_steps(env_id: str) -> int:
     return PAPER_EPISODE_STEPS.get(task_spec(env_id).family, TWO_HAND_EPISODE_STEPS)
 
 
-def _planner_rng(seed: int) -> np.random.Generator:
-    """A stream of its own, independent of the environment's reset stream."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
+def _planner_rng(seed: int, attempt: int = 0) -> np.random.Generator:
+    """A stream of its own, independent of the environment's reset stream; each later attempt at the
+    same episode (same reset) draws from another, so attempt 0 is the episode as it always was."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1, attempt) if attempt else (1,)))
 
 
 def plan_episode(
@@ -52,20 +53,25 @@ def plan_episode(
     checkpoint: str | os.PathLike | None = None,
     nthread: int = 0,
     progress: bool = True,
+    attempt: int = 0,
 ) -> Demonstration:
     """Plan and execute one episode; with ``checkpoint``, resume from it if it exists.
 
     The finished demonstration is also left at ``checkpoint`` (a complete demonstration file),
-    which is locked while the run goes on (:class:`~dexterity.files.RunLock`).
+    which is locked while the run goes on (:class:`~dexterity.files.RunLock`). ``attempt`` picks
+    the planner's random stream: attempt k > 0 plans the same reset again with another one (random
+    restarts, :mod:`dexterity.planning.attempts`), and its demonstration records which.
     """
     steps = episode_steps or paper_episode_steps(env_id)
     config.check_episode(steps)
+    if attempt < 0:
+        raise ValueError(f"attempt must be non-negative, got {attempt}")
     with RunLock(checkpoint) if checkpoint is not None else nullcontext():
-        return _plan_episode(env_id, config, seed, steps, checkpoint, nthread, progress)
+        return _plan_episode(env_id, config, seed, steps, checkpoint, nthread, progress, attempt)
 
 
-def _plan_episode(env_id, config, seed, steps, checkpoint, nthread, progress) -> Demonstration:
-    env, demo, engine, planner = start_run(env_id, config, seed, steps, nthread)
+def _plan_episode(env_id, config, seed, steps, checkpoint, nthread, progress, attempt) -> Demonstration:
+    env, demo, engine, planner = start_run(env_id, config, seed, steps, nthread, attempt)
     try:
         if checkpoint is not None and Path(checkpoint).exists():
             fresh = demo
@@ -81,10 +87,11 @@ def _plan_episode(env_id, config, seed, steps, checkpoint, nthread, progress) ->
     return demo
 
 
-def start_run(env_id: str, config: PlannerConfig, seed: int, steps: int, nthread: int = 0):
+def start_run(env_id: str, config: PlannerConfig, seed: int, steps: int, nthread: int = 0, attempt: int = 0):
     """A run's environment reset to ``seed``, its empty demonstration, its engine and planner.
 
-    The caller closes the engine.
+    The caller closes the engine. A later attempt's configuration record says which it is (and so a
+    checkpoint of one attempt never resumes another); attempt 0's records what it always has.
     """
     env = make_planning_env(env_id)
     env.reset(seed=seed)
@@ -95,11 +102,11 @@ def start_run(env_id: str, config: PlannerConfig, seed: int, steps: int, nthread
         initial_state=read_state(model, env.data),
         goal=env.goal,
         layout=np.array([model.nq, model.nv, model.nu, state_size(model)]),
-        config={**config.record(), "episode_steps": steps},
+        config={**config.record(), "episode_steps": steps, **({"attempt": attempt} if attempt else {})},
         versions=library_versions(),
     )
     engine = RolloutEngine(env.task, chunk=min(config.population, 1024), nthread=nthread)
-    return env, demo, engine, Planner(config, engine, steps, _planner_rng(seed))
+    return env, demo, engine, Planner(config, engine, steps, _planner_rng(seed, attempt))
 
 
 def _plan_steps(env, planner: Planner, demo: Demonstration, steps: int, checkpoint, progress: bool) -> None:

@@ -27,26 +27,30 @@ class Run:
     config: PlannerConfig
     seed: int
     episode_steps: int | None = None  # None: the paper's for this task
+    attempt: int = 0  # which attempt at this episode: the planner's random stream (runner.plan_episode)
 
     @property
     def steps(self) -> int:
         return self.episode_steps or paper_episode_steps(self.env_id)
 
     def path(self, out: str | os.PathLike) -> Path:
-        return run_path(out, self.env_id, self.config.name, self.seed)
+        return run_path(out, self.env_id, self.config.name, self.seed, self.attempt)
 
 
-def run_path(out: str | os.PathLike, env_id: str, config_name: str, seed: int) -> Path:
-    """``{out}/{env_id}_{config_name}_seed{seed}.npz``: the run's demonstration and checkpoint."""
-    return Path(out) / f"{env_id}_{config_name}_seed{seed}.npz"
+def run_path(out: str | os.PathLike, env_id: str, config_name: str, seed: int, attempt: int = 0) -> Path:
+    """``{out}/{env_id}_{config_name}_seed{seed}.npz``: the run's demonstration and checkpoint; a
+    later attempt at the same episode adds ``_attempt{k}``."""
+    return Path(out) / f"{env_id}_{config_name}_seed{seed}{f'_attempt{attempt}' if attempt else ''}.npz"
 
 
 def describe_run(demo: Demonstration, out: str | os.PathLike) -> str:
     """``EggHandOver-v0 quick seed 0: solved, return 25.74 -> runs/egg/...npz``."""
     verdict = "solved" if demo.solved else "not solved"
     name = demo.config.get("name", "custom")
-    path = run_path(out, demo.env_id, name, demo.seed)
-    return f"{demo.env_id} {name} seed {demo.seed}: {verdict}, return {sum(demo.rewards):.2f} -> {path}"
+    attempt = demo.config.get("attempt", 0)
+    path = run_path(out, demo.env_id, name, demo.seed, attempt)
+    which = f" attempt {attempt}" if attempt else ""
+    return f"{demo.env_id} {name} seed {demo.seed}{which}: {verdict}, return {sum(demo.rewards):.2f} -> {path}"
 
 
 def plan_runs(
@@ -79,6 +83,7 @@ def plan_runs(
             "checkpoint": run.path(out),
             "nthread": threads,
             "progress": progress and ray is None,  # on Ray, one bar over the runs instead
+            "attempt": run.attempt,
         }
         for run in runs
     ]
