@@ -5,6 +5,8 @@
         --methods adaptive spline+knots=0 --budgets 0.5e6 --seeds 1
     .venv/bin/python scripts/frontier_experiment.py --results results/generalisation \\
         --generalisation --methods icem --budgets 0.5e6 --seeds 3
+    .venv/bin/python scripts/frontier_experiment.py --results results/frontier \\
+        --methods icem+attempts=4 --budgets 2e6 --seeds 10
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier --summarise-folder --markdown
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier \\
         --paired icem+log_reward_weight=0.1@0.5M icem@0.5M
@@ -14,7 +16,9 @@ Plans every task x method x budget x seed as Ray tasks of ``--threads`` CPUs on 
 ``frontier.png`` into ``--results`` and prints the table. ``--summarise-folder`` plans nothing: it
 summarises every finished run in the folder afresh. ``--paired`` plans nothing either: it compares
 two of the summary's points on the seeds both have run. ``--markdown`` prints the table seed by seed
-in Markdown, as the README's tables are.
+in Markdown, as the README's tables are. ``attempts=N`` in a method restarts each unsolved episode
+up to N attempts in all, splitting the budget between them (``icem+attempts=4`` at 2M plans
+``icem@0.5M`` up to 4 times; its first attempts are the runs of ``icem`` at 0.5M).
 """
 
 from __future__ import annotations
@@ -52,7 +56,9 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="budgets per 50 control steps, as the goal states them (75-step episodes get 1.5x)",
     )
-    parser.add_argument("--methods", nargs="+", default=list(METHODS), help="presets, or preset+KEY=VALUE...")
+    parser.add_argument(
+        "--methods", nargs="+", default=list(METHODS), help="presets, or preset+KEY=VALUE... (attempts=N: restarts)"
+    )
     parser.add_argument("--budgets", nargs="+", type=float, default=list(BUDGETS), help="env steps per episode")
     parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1")
     parser.add_argument("--first-seed", type=int, default=0)

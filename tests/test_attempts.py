@@ -45,3 +45,100 @@ def test_later_attempts_own_files_beside_the_first():
     assert run_path("out", "EggHandOver-v0", "icem@0.5M", 3).name == "EggHandOver-v0_icem@0.5M_seed3.npz"
     second = Run("EggHandOver-v0", TINY, 3, attempt=2)
     assert second.path("out").name == f"EggHandOver-v0_{TINY.name}_seed3_attempt2.npz"
+
+
+def test_unsolved_episodes_are_planned_again_up_to_the_limit_every_attempts_steps_counted(tmp_path):
+    from dexterity.planning.runs import plan_episodes, read_attempts
+
+    run = Run("EggHandOver-v0", TINY, 0, STEPS, attempts=3)
+    [episode] = plan_episodes([run], tmp_path, threads=1, progress=False)
+    assert len(episode.demos) == 3 and not episode.solved  # a 20-rollout plan of 3 steps solves nothing
+    assert [d.config.get("attempt", 0) for d in episode.demos] == [0, 1, 2]
+    assert sorted(p.name for p in tmp_path.glob("*.npz")) == [
+        f"EggHandOver-v0_{TINY.name}_seed0.npz",
+        f"EggHandOver-v0_{TINY.name}_seed0_attempt1.npz",
+        f"EggHandOver-v0_{TINY.name}_seed0_attempt2.npz",
+    ]
+    returns = [sum(d.rewards) for d in episode.demos]
+    assert sum(episode.chosen.rewards) == max(returns)
+    assert episode.sim_steps == sum(sum(d.plan_sim_steps) for d in episode.demos) > sum(episode.chosen.plan_sim_steps)
+    # attempt 0 is the run planned without restarts
+    assert np.array_equal(episode.demos[0].actions, plan(attempt=0).actions)
+    again = read_attempts(run, tmp_path)
+    assert [sum(d.rewards) for d in again.demos] == returns
+    (tmp_path / f"EggHandOver-v0_{TINY.name}_seed0_attempt2.npz").unlink()
+    assert read_attempts(run, tmp_path) is None  # an attempt still owed
+
+
+def test_restarts_stop_at_the_first_attempt_that_solves(tmp_path, monkeypatch):
+    from dexterity.data.demonstration import Demonstration
+    from dexterity.planning import runs
+
+    planned = []
+
+    def episode(env_id, config, seed, episode_steps, checkpoint, nthread, progress, attempt):
+        planned.append(attempt)
+        demo = Demonstration(env_id, seed, np.zeros(1), np.zeros(0), np.array([1, 1, 1, 3]))
+        demo.record([0.0], [0.0], reward=attempt, success=attempt == 1, best_scores=[0.0], seconds=1.0, sim_steps=10)
+        return demo
+
+    monkeypatch.setattr(runs, "plan_episode", episode)
+    result = runs.plan_attempts(Run("EggHandOver-v0", TINY, 0, 1, attempts=4), tmp_path)
+    assert planned == [0, 1] and result.solved and result.chosen.rewards == [1.0]
+    assert result.sim_steps == 20 and result.seconds == 2.0
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [({"attempts": 0}, "attempts >= 1"), ({"attempt": -1}, "attempt >= 0"), ({"attempt": 1, "attempts": 2}, "begin")],
+)
+def test_impossible_restarts_are_refused(fields, message):
+    with pytest.raises(ValueError, match=message):
+        Run("EggHandOver-v0", TINY, 0, **fields)
+
+
+def test_a_method_with_restarts_divides_its_budget_and_shares_the_single_attempts_files():
+    from dexterity.experiments.frontier import frontier_runs
+
+    [(single, _, _)] = frontier_runs(["EggHandOver-v0"], ["icem"], [0.5e6], [3])
+    [(restarted, method, budget)] = frontier_runs(["EggHandOver-v0"], ["icem+attempts=4"], [2e6], [3])
+    assert (method, budget, restarted.attempts) == ("icem+attempts=4", 2e6, 4)
+    assert restarted.config == single.config and restarted.config.name == "icem@0.5M"
+    assert restarted.attempt_runs()[0] == single
+    with pytest.raises(ValueError, match="attempts must be a whole number"):
+        frontier_runs(["EggHandOver-v0"], ["icem+attempts=0.5"], [2e6], [3])
+
+
+def test_a_folders_summary_keeps_its_restart_points(tmp_path):
+    from dexterity.data.demonstration import load_demonstration
+    from dexterity.experiments.frontier import run_frontier, summarise_folder
+
+    method = "quick+attempts=2+horizon=2"
+    [point] = run_frontier(tmp_path, ["EggHandOver-v0"], [method], [3000], [0], progress=False)
+    assert (point.method, point.budget, point.solved) == (method, 3000, [False])
+    files = sorted(tmp_path.glob("*.npz"))
+    assert [p.name for p in files] == ["EggHandOver-v0_quick+horizon=2@0.0015M_seed0.npz",
+                                       "EggHandOver-v0_quick+horizon=2@0.0015M_seed0_attempt1.npz"]  # fmt: skip
+    steps = [int(sum(load_demonstration(p).plan_sim_steps)) for p in files]
+    assert point.sim_steps == [sum(steps)]
+    again, left_out = summarise_folder(tmp_path)
+    assert [(p.method, p.budget, p.sim_steps) for p in again] == [
+        ("quick+attempts=2+horizon=2", 3000, [sum(steps)]),  # named by the summary, rebuilt from its files
+        ("quick+horizon=2", 1500, [steps[0]]),  # attempt 0 alone: the run without restarts
+    ]
+    assert left_out == {}  # the later attempt's file is its run's, not a stranger's
+
+
+def test_the_plan_command_restarts_and_says_what_every_attempt_cost(tmp_path, capsys):
+    from dexterity.cli import main
+
+    tiny = ["--set", "horizon=2", "--set", "iterations=1", "--set", "population=20", "--set", "elite_frac=0.1"]
+    main(["plan", "EggHandOver-v0", *tiny, "--episode-steps", "3", "--attempts", "2", "--out", str(tmp_path),
+          "--threads", "1", "--no-progress"])  # fmt: skip
+    out = capsys.readouterr().out
+    assert "(attempt 2 of at most 2," in out
+    assert "restarts: 1 of 1 episodes needed more than one attempt (2 planned)" in out
+    assert len(list(tmp_path.glob("*_seed0_attempt1.npz"))) == 1
+    with pytest.raises(SystemExit):
+        main(["plan", "EggHandOver-v0", "--attempts", "0", "--out", str(tmp_path)])
+    assert "expected a positive whole number, got '0'" in capsys.readouterr().err

@@ -44,11 +44,19 @@ def cmd_envs(args: argparse.Namespace) -> None:
 
 def _plan_and_summarise(runs, out: Path, threads: int, progress: bool, ray=None) -> list:
     from dexterity.evaluation import format_table, summarise
-    from dexterity.planning.runs import plan_runs
+    from dexterity.planning.runs import plan_episodes
 
-    demos = plan_runs(runs, out, threads, progress, ray)
+    episodes = plan_episodes(runs, out, threads, progress, ray)
+    demos = [episode.chosen for episode in episodes]
     print()
     print(format_table(summarise(demos)))
+    if any(episode.limit > 1 for episode in episodes):  # the table counts the kept attempts' steps only
+        planned = [len(episode.demos) for episode in episodes]
+        steps = sum(episode.sim_steps for episode in episodes) / len(episodes)
+        print(
+            f"restarts: {sum(n > 1 for n in planned)} of {len(episodes)} episodes needed more than one attempt"
+            f" ({sum(planned)} planned); {steps:.3g} simulated steps per episode, every attempt counted"
+        )
     return demos
 
 
@@ -62,8 +70,10 @@ def cmd_plan(args: argparse.Namespace) -> None:
 
     config = preset(args.preset, **parse_overrides(args.set))
     if args.sim_steps is not None:  # the frontier's scaling, so its runs and these share their files
-        config = scaled_to_budget(config, args.sim_steps, Run(args.env_id, config, 0, args.episode_steps).steps)
-    runs = [Run(args.env_id, config, seed, args.episode_steps) for seed in range(args.seed, args.seed + args.episodes)]
+        steps = Run(args.env_id, config, 0, args.episode_steps).steps
+        config = scaled_to_budget(config, args.sim_steps / args.attempts, steps)
+    seeds = range(args.seed, args.seed + args.episodes)
+    runs = [Run(args.env_id, config, seed, args.episode_steps, attempts=args.attempts) for seed in seeds]
     _plan_and_summarise(runs, Path(args.out), args.threads, not args.no_progress, args.ray)
 
 
@@ -320,7 +330,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive_float,
         default=None,
         metavar="N",
-        help="simulated environment steps per episode: the population is scaled to them (as the frontier does)",
+        help="simulated environment steps per episode, all its attempts together: the population is scaled to"
+        " them (as the frontier does)",
+    )
+    p.add_argument(
+        "--attempts",
+        type=_positive_int,
+        default=1,
+        metavar="N",
+        help="random restarts: an episode left unsolved is planned again from its reset with another random"
+        " stream, up to N attempts in all; the first that solves it is kept (default 1)",
     )
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--episodes", type=int, default=1, help="episodes, seeds seed..seed+episodes-1")

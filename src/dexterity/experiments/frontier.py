@@ -2,8 +2,10 @@
 
 Each method is a planner preset scaled to each budget by its population
 (:func:`~dexterity.planning.config.scaled_to_budget`), planned on each task and seed as one run
-of :func:`~dexterity.planning.runs.plan_runs`, so an interrupted experiment resumes where it
-stopped and a finished run is never planned twice. The summary groups runs by task, method and
+of :func:`~dexterity.planning.runs.plan_episodes`, so an interrupted experiment resumes where it
+stopped and a finished run is never planned twice. A method with restarts (``icem+attempts=4``)
+splits its budget between its attempts: ``icem+attempts=4`` at 2M plans ``icem@0.5M`` up to four
+times, its first attempt the very run of ``icem`` at 0.5M. The summary groups runs by task, method and
 budget; the figure puts success rate and mean sum of rewards against the simulated environment
 steps each episode actually used (log scale), with the authors' published point beside them.
 """
@@ -22,14 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from dexterity.data.demonstration import Demonstration, load_demonstration
+from dexterity.data.demonstration import Demonstration
 from dexterity.evaluation import columns
 from dexterity.experiments.reference import AUTHORS
 from dexterity.files import atomic_write_json
 from dexterity.overrides import parse_preset_spec
 from dexterity.planning.config import budget_label, preset, scaled_to_budget
 from dexterity.planning.runner import paper_episode_steps
-from dexterity.planning.runs import Run, plan_runs
+from dexterity.planning.runs import Attempts, Run, plan_episodes, read_attempts
 from dexterity.provenance import library_versions, machine
 
 DEVELOPMENT_TASKS = ("EggHandOver-v0", "PenHandOver-v0", "EggCatchUnderarm-v0")
@@ -131,7 +133,9 @@ def frontier_runs(
     same seeds on every task (a confirmation cut short is still balanced).
 
     A method is a preset name, or a preset with overrides spelt as run names spell them
-    (``spline+patience=2``); ``overrides`` apply to every method. With ``per_50_steps`` a budget
+    (``spline+patience=2``); ``overrides`` apply to every method. ``attempts=N`` among them is not a
+    planner setting but the most attempts at each episode (:attr:`Run.attempts`), each planned with
+    the budget divided by N; their files are the single attempts'. With ``per_50_steps`` a budget
     is per 50 control steps, as the goal states it: a 75-step task's episode gets 1.5 times as
     many, so every task plans with the same population per step (the preset unchanged) rather
     than a thinner one on the longer episodes.
@@ -140,14 +144,20 @@ def frontier_runs(
     for budget in budgets:
         for method in methods:
             name, own = parse_preset_spec(method)
-            base = preset(name, **{**own, **(overrides or {})})
+            settings = {**own, **(overrides or {})}
+            attempts = settings.pop("attempts", 1)
+            if not isinstance(attempts, int) or isinstance(attempts, bool) or attempts < 1:
+                raise ValueError(f"attempts must be a whole number of at least 1, got {attempts!r} in {method!r}")
+            base = preset(name, **settings)
             steps = {env_id: Run(env_id, base, 0, episode_steps).steps for env_id in tasks}
             episode_budget = {
                 env_id: budget * steps[env_id] / GOAL_EPISODE_STEPS if per_50_steps else budget for env_id in tasks
             }
-            configs = {env_id: scaled_to_budget(base, episode_budget[env_id], steps[env_id]) for env_id in tasks}
+            configs = {
+                env_id: scaled_to_budget(base, episode_budget[env_id] / attempts, steps[env_id]) for env_id in tasks
+            }
             runs.extend(
-                (Run(env_id, configs[env_id], seed, episode_steps), method, episode_budget[env_id])
+                (Run(env_id, configs[env_id], seed, episode_steps, attempts=attempts), method, episode_budget[env_id])
                 for seed in seeds
                 for env_id in tasks
             )
@@ -181,8 +191,8 @@ def run_frontier(
     planned = frontier_runs(tasks, methods, budgets, seeds, overrides, episode_steps, per_50_steps)
     if not plan:
         return _summarise_finished(out, [(item, _finished(item[0], out)) for item in planned], merge=True)
-    demos = plan_runs([run for run, _, _ in planned], out, threads, progress, ray)
-    points = summarise_points(demos, [(method, budget) for _, method, budget in planned])
+    episodes = plan_episodes([run for run, _, _ in planned], out, threads, progress, ray)
+    points = summarise_points(episodes, [(method, budget) for _, method, budget in planned])
     _write(out, merged_points(merged_points(read_points(out), _unsummarised(out, planned)), points))
     return points
 
@@ -193,23 +203,32 @@ def _unsummarised(out: Path, planned: list[tuple[Run, str, float]]) -> list[Poin
     until ``--summarise-folder``."""
     names = {run.path(out).name for run, _, _ in planned}
     others = [item for item in folder_runs(out)[0] if item[0].path(out).name not in names]
-    finished = [(item, demo) for item in others if (demo := _finished(item[0], out)) is not None]
-    return summarise_points([demo for _, demo in finished], [(method, budget) for (_, method, budget), _ in finished])
+    finished = [(item, episode) for item in others if (episode := _finished(item[0], out)) is not None]
+    return summarise_points([episode for _, episode in finished], [(m, budget) for (_, m, budget), _ in finished])
 
 
-RUN_FILE = re.compile(r"(?P<env_id>[^_]+)_(?P<method>.+)@(?P<budget>[0-9.e+-]+)M_seed(?P<seed>[0-9]+)\.npz")
-"""A frontier run's file name: ``{task}_{method}@{budget}M_seed{seed}.npz`` (:func:`scaled_to_budget`)."""
+RUN_FILE = re.compile(
+    r"(?P<env_id>[^_]+)_(?P<method>.+)@(?P<budget>[0-9.e+-]+)M_seed(?P<seed>[0-9]+)(_attempt(?P<attempt>[0-9]+))?\.npz"
+)
+"""A frontier run's file name: ``{task}_{method}@{budget}M_seed{seed}.npz`` (:func:`scaled_to_budget`),
+``..._attempt{k}.npz`` for a restart's later attempts."""
 
 
 def folder_runs(out: str | os.PathLike) -> tuple[list[tuple[Run, str, float]], list[str]]:
     """The frontier runs whose files are in ``out``, rebuilt as :func:`frontier_runs` makes them, and
-    the names of the files that are none (another kind of run, a preset renamed since)."""
+    the names of the files that are none (another kind of run, a preset renamed since).
+
+    A later attempt's file belongs to its first attempt's run; how many attempts a method with
+    restarts allows is not in any file name, so :func:`summarise_folder` takes those methods from
+    the folder's summary."""
     files: dict[tuple[str, str, float], dict[int, str]] = defaultdict(dict)
     foreign = []
     for path in sorted(Path(out).glob("*.npz")):
         match = RUN_FILE.fullmatch(path.name)
         if match is None:
             foreign.append(path.name)
+            continue
+        if match["attempt"] is not None:
             continue
         key = (match["env_id"], match["method"], float(match["budget"]) * 1e6)
         files[key][int(match["seed"])] = path.name
@@ -229,25 +248,47 @@ def summarise_folder(out: str | os.PathLike) -> tuple[list[Point], dict[str, lis
     """Summarise every finished frontier run in ``out`` afresh, whatever planned it; also returns the
     files left out, by why (``unfinished``, ``not a frontier run``), so none is left out without a word."""
     planned, foreign = folder_runs(out)
+    planned += _restart_runs(out, planned)
     read = [(item, _finished(item[0], Path(out))) for item in planned]
     left_out = {
-        "unfinished": [item[0].path(out).name for item, demo in read if demo is None],
+        "unfinished": [_run_name(item[0], out) for item, episode in read if episode is None],
         "not a frontier run": foreign,
     }
     points = _summarise_finished(Path(out), read, merge=False)
     return points, {why: names for why, names in left_out.items() if names}
 
 
+def _restart_runs(out: str | os.PathLike, planned: list[tuple[Run, str, float]]) -> list[tuple[Run, str, float]]:
+    """The runs of the methods with restarts that ``out``'s summary names, on every seed whose first
+    attempt is among ``planned``."""
+    chains = {
+        (p.env_id, p.method, p.budget)
+        for p in read_points(out)
+        if parse_preset_spec(p.method)[1].get("attempts", 1) != 1
+    }
+    runs = []
+    for env_id, method, budget in sorted(chains):
+        [(first, _, _)] = frontier_runs([env_id], [method], [budget], [0])
+        seeds = sorted({run.seed for run, _, _ in planned if run.env_id == env_id and run.config == first.config})
+        runs += frontier_runs([env_id], [method], [budget], seeds) if seeds else []
+    return runs
+
+
+def _run_name(run: Run, out: str | os.PathLike) -> str:
+    """The first attempt's file name, and the most attempts where the run may restart."""
+    return run.path(out).name + (f" (up to {run.attempts} attempts)" if run.attempts > 1 else "")
+
+
 def _summarise_finished(
-    out: Path, read: list[tuple[tuple[Run, str, float], Demonstration | None]], merge: bool
+    out: Path, read: list[tuple[tuple[Run, str, float], Attempts | None]], merge: bool
 ) -> list[Point]:
     """The points of the finished runs of ``read`` (each with its demonstration, None while
     unfinished), written into ``out``'s summary and figure (beside its earlier points when
     ``merge``, in their place otherwise)."""
-    finished = [(item, demo) for item, demo in read if demo is not None]
+    finished = [(item, episode) for item, episode in read if episode is not None]
     if not finished:
         raise ValueError(f"no finished run of these tasks, methods, budgets and seeds in {out}")
-    points = summarise_points([demo for _, demo in finished], [(method, budget) for (_, method, budget), _ in finished])
+    points = summarise_points([episode for _, episode in finished], [(m, budget) for (_, m, budget), _ in finished])
     _write(out, merged_points(read_points(out), points) if merge else sorted(points, key=_key))
     return points
 
@@ -294,12 +335,9 @@ def merged_points(earlier: Sequence[Point], now: Sequence[Point]) -> list[Point]
     return sorted(merged.values(), key=_key)
 
 
-def _finished(run: Run, out: Path) -> Demonstration | None:
-    """The run's demonstration if it is complete, read once; None while unplanned or unfinished."""
-    if not run.path(out).is_file():
-        return None
-    demo = load_demonstration(run.path(out))
-    return demo if demo.steps == run.steps else None
+def _finished(run: Run, out: Path) -> Attempts | None:
+    """The run's attempts if they are complete, read once; None while unplanned or unfinished."""
+    return read_attempts(run, out)
 
 
 @functools.cache
@@ -403,21 +441,23 @@ def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
     }
 
 
-def summarise_points(demos: Sequence[Demonstration], labels: Sequence[tuple[str, float]]) -> list[Point]:
-    groups: dict[tuple[str, str, float], list[Demonstration]] = defaultdict(list)
-    for demo, (method, budget) in zip(demos, labels):
-        groups[(demo.env_id, method, budget)].append(demo)
+def summarise_points(episodes: Sequence[Attempts], labels: Sequence[tuple[str, float]]) -> list[Point]:
+    """Points of the episodes grouped by task and label: each episode's kept demonstration gives
+    its success, return and phases, and all its attempts together its simulated steps and time."""
+    groups: dict[tuple[str, str, float], list[Attempts]] = defaultdict(list)
+    for episode, (method, budget) in zip(episodes, labels):
+        groups[(episode.chosen.env_id, method, budget)].append(episode)
     return [
         Point(
             env_id=env_id,
             method=method,
             budget=budget,
-            seeds=[d.seed for d in group],
-            solved=[bool(d.solved) for d in group],
-            returns=[float(sum(d.rewards)) for d in group],
-            sim_steps=[int(sum(d.plan_sim_steps)) for d in group],
-            seconds=[float(sum(d.plan_seconds)) for d in group],
-            phases=[phase_costs(d) for d in group],
+            seeds=[e.chosen.seed for e in group],
+            solved=[e.solved for e in group],
+            returns=[float(sum(e.chosen.rewards)) for e in group],
+            sim_steps=[e.sim_steps for e in group],
+            seconds=[e.seconds for e in group],
+            phases=[phase_costs(e.chosen) for e in group],
         )
         for (env_id, method, budget), group in sorted(groups.items())
     ]

@@ -1,20 +1,30 @@
 """Many planned episodes into one folder: the file each run owns, resuming, local or on Ray.
 
 Every caller that plans more than one episode (``dexterity plan``, the demo, the experiments)
-goes through :func:`plan_runs`, so a run's file name, which resuming depends on, has one home:
-:func:`run_path`. A finished run's file is a complete demonstration; planning it again loads it
-and returns at once, and an interrupted one resumes from the checkpoint its file holds.
+goes through :func:`plan_runs` or :func:`plan_episodes`, so a run's file name, which resuming
+depends on, has one home: :func:`run_path`. A finished run's file is a complete demonstration;
+planning it again loads it and returns at once, and an interrupted one resumes from the checkpoint
+its file holds.
+
+Random restarts (:attr:`Run.attempts`): an episode that ends unsolved is planned again from the
+same reset with another random stream of the planner, until an attempt solves it or the attempts
+run out. Trajectory optimisers restart so because whether a plan finds the throw depends far more on
+its samples than on how many there are; a demonstration needs one attempt that works, and the
+price, every attempt's simulated steps, is counted (:class:`Attempts`). Attempt 0 is the run
+planned without restarts, file and all, so restarts extend finished experiments instead of
+repeating them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from dexterity.cluster import map_runs
-from dexterity.data.demonstration import Demonstration
+from dexterity.data.demonstration import Demonstration, load_demonstration
 from dexterity.planning.config import PlannerConfig
 from dexterity.planning.runner import paper_episode_steps, plan_episode
 
@@ -28,6 +38,19 @@ class Run:
     seed: int
     episode_steps: int | None = None  # None: the paper's for this task
     attempt: int = 0  # which attempt at this episode: the planner's random stream (runner.plan_episode)
+    attempts: int = 1  # the most attempts plan_episodes makes at it (random restarts), from attempt 0
+
+    def __post_init__(self) -> None:
+        if self.attempt < 0 or self.attempts < 1:
+            raise ValueError(f"a run needs attempt >= 0 and attempts >= 1, got {self.attempt} and {self.attempts}")
+        if self.attempts > 1 and self.attempt:
+            raise ValueError(f"restarts begin at attempt 0, not {self.attempt}")
+
+    def attempt_runs(self) -> list[Run]:
+        """The run of each attempt, in order, each a single attempt with its own file."""
+        if self.attempts == 1:
+            return [self]
+        return [dataclasses.replace(self, attempt=k, attempts=1) for k in range(self.attempts)]
 
     @property
     def steps(self) -> int:
@@ -53,15 +76,82 @@ def describe_run(demo: Demonstration, out: str | os.PathLike) -> str:
     return f"{demo.env_id} {name} seed {demo.seed}{which}: {verdict}, return {sum(demo.rewards):.2f} -> {path}"
 
 
-def plan_runs(
+@dataclass(frozen=True)
+class Attempts:
+    """The attempts planned at one episode, in order: they stop at the first that solves it at the
+    last step, or after ``limit``."""
+
+    demos: tuple[Demonstration, ...]
+    limit: int
+
+    @property
+    def solved(self) -> bool:
+        return any(demo.solved for demo in self.demos)
+
+    @property
+    def chosen(self) -> Demonstration:
+        """The demonstration kept: the attempt that solved the episode, else the one of highest return."""
+        return next((d for d in self.demos if d.solved), None) or max(self.demos, key=lambda d: sum(d.rewards))
+
+    @property
+    def sim_steps(self) -> int:
+        """Environment steps simulated by every attempt planned: what the kept demonstration cost."""
+        return sum(int(sum(demo.plan_sim_steps)) for demo in self.demos)
+
+    @property
+    def seconds(self) -> float:
+        return sum(float(sum(demo.plan_seconds)) for demo in self.demos)
+
+
+def describe_attempts(episode: Attempts, out: str | os.PathLike) -> str:
+    """:func:`describe_run` of the kept attempt, with what the attempts cost when there were restarts."""
+    line = describe_run(episode.chosen, out)
+    if episode.limit == 1:
+        return line
+    planned, steps = len(episode.demos), episode.sim_steps / 1e6
+    return f"{line} (attempt {planned} of at most {episode.limit}, {steps:.2f}M steps in all)"
+
+
+def plan_attempts(run: Run, out: str | os.PathLike, nthread: int = 0, progress: bool = True) -> Attempts:
+    """Plan one episode's attempts into ``out`` one after another (each resuming from its file) until
+    one solves it: one job, since whether attempt k is needed depends on attempt k - 1."""
+    demos = []
+    for one in run.attempt_runs():
+        path = one.path(out)
+        demos.append(
+            plan_episode(one.env_id, one.config, one.seed, one.episode_steps, path, nthread, progress, one.attempt)
+        )
+        if demos[-1].solved:
+            break
+    return Attempts(tuple(demos), run.attempts)
+
+
+def read_attempts(run: Run, out: str | os.PathLike) -> Attempts | None:
+    """A run's attempts as its files in ``out`` hold them, read once; None until they are all finished
+    (one unplanned or unfinished where an earlier attempt left the episode unsolved)."""
+    demos = []
+    for single in run.attempt_runs():
+        path = single.path(out)
+        if not path.is_file():
+            return None
+        demos.append(load_demonstration(path))
+        if demos[-1].steps != run.steps:
+            return None
+        if demos[-1].solved:
+            break
+    return Attempts(tuple(demos), run.attempts)
+
+
+def plan_episodes(
     runs: Sequence[Run],
     out: str | os.PathLike,
     threads: int = 0,
     progress: bool = True,
     ray: str | None = None,
-    describe: Callable[[Demonstration], str] | None = None,
-) -> list[Demonstration]:
-    """Plan every run into ``out`` (resuming each from its file), one after another or as Ray tasks.
+    describe: Callable[[Attempts], str] | None = None,
+) -> list[Attempts]:
+    """Plan every run into ``out`` (resuming each from its files), one after another or as Ray tasks;
+    a run with restarts is one job of all its attempts.
 
     ``threads`` is the engine's thread count per run (0: all cores; on Ray at least 1, since a
     task owns its CPUs); ``ray`` is a Ray address (``"local"``, ``"auto"``, ``ray://...``) or None
@@ -71,20 +161,23 @@ def plan_runs(
     for run in runs:
         run.config.check_episode(run.steps)
     out.mkdir(parents=True, exist_ok=True)
-    describe = describe or (lambda demo: describe_run(demo, out))
+    describe = describe or (lambda episode: describe_attempts(episode, out))
     if ray is not None:
         threads = max(threads, 1)
-    jobs = [
-        {
-            "env_id": run.env_id,
-            "config": run.config,
-            "seed": run.seed,
-            "episode_steps": run.episode_steps,
-            "checkpoint": run.path(out),
-            "nthread": threads,
-            "progress": progress and ray is None,  # on Ray, one bar over the runs instead
-            "attempt": run.attempt,
-        }
-        for run in runs
-    ]
-    return map_runs(plan_episode, jobs, threads, ray, describe, desc=f"{len(jobs)} episodes", progress=progress)
+    # on Ray, one bar over the runs instead of one per run
+    jobs = [{"run": run, "out": out, "nthread": threads, "progress": progress and ray is None} for run in runs]
+    return map_runs(plan_attempts, jobs, threads, ray, describe, desc=f"{len(jobs)} episodes", progress=progress)
+
+
+def plan_runs(
+    runs: Sequence[Run],
+    out: str | os.PathLike,
+    threads: int = 0,
+    progress: bool = True,
+    ray: str | None = None,
+    describe: Callable[[Demonstration], str] | None = None,
+) -> list[Demonstration]:
+    """:func:`plan_episodes`, returning each run's demonstration (the kept attempt's, with restarts)."""
+    kept = None if describe is None else lambda episode: describe(episode.chosen)
+    episodes = plan_episodes(runs, out, threads, progress, ray, kept)
+    return [episode.chosen for episode in episodes]
