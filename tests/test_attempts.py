@@ -115,7 +115,7 @@ def test_a_folders_summary_keeps_its_restart_points(tmp_path):
 
     method = "quick+attempts=2+horizon=2"
     [point] = run_frontier(tmp_path, ["EggHandOver-v0"], [method], [3000], [0], progress=False)
-    assert (point.method, point.budget, point.solved) == (method, 3000, [False])
+    assert (point.method, point.budget, point.solved, point.attempts) == (method, 3000, [False], [2])
     files = sorted(tmp_path.glob("*.npz"))
     assert [p.name for p in files] == ["EggHandOver-v0_quick+horizon=2@0.0015M_seed0.npz",
                                        "EggHandOver-v0_quick+horizon=2@0.0015M_seed0_attempt1.npz"]  # fmt: skip
@@ -142,3 +142,23 @@ def test_the_plan_command_restarts_and_says_what_every_attempt_cost(tmp_path, ca
     with pytest.raises(SystemExit):
         main(["plan", "EggHandOver-v0", "--attempts", "0", "--out", str(tmp_path)])
     assert "expected a positive whole number, got '0'" in capsys.readouterr().err
+
+
+def test_points_say_how_many_attempts_each_seed_took_and_older_summaries_read_as_one_each(tmp_path):
+    import json
+
+    from dexterity.experiments.frontier import Point, markdown_points, merged_points, read_points, write_summary
+
+    point = Point("EggHandOver-v0", "icem+attempts=4", 2e6, [0, 1], [True, True], [25.0, 20.0],
+                  [470_000, 940_000], [600.0, 1200.0], attempts=[1, 2])  # fmt: skip
+    assert "0: 25.0✓, 1: 20.0✓ (2 attempts)" in markdown_points([point])
+    old = Point("EggHandOver-v0", "icem", 0.5e6, [0], [True], [25.0], [470_000], [600.0], [{}])
+    write_summary(tmp_path, [old])
+    rows = json.loads((tmp_path / "summary.json").read_text())
+    for row in rows["rows"]:
+        del row["attempts"]  # as summaries written before restarts are
+    (tmp_path / "summary.json").write_text(json.dumps(rows))
+    [read] = read_points(tmp_path)
+    assert read.attempts == [1]
+    more = Point("EggHandOver-v0", "icem", 0.5e6, [1], [False], [3.0], [480_000], [610.0], [{}])
+    assert merged_points([read], [more])[0].attempts == [1, 1]

@@ -63,6 +63,12 @@ class Point:
     sim_steps: list[int]
     seconds: list[float]
     phases: list[dict[str, float | str | None]] = dataclasses.field(default_factory=list)
+    attempts: list[int] = dataclasses.field(default_factory=list)
+    """Attempts planned at each seed's episode (1 without restarts; the last one solved it if any did)."""
+
+    def __post_init__(self) -> None:
+        if not self.attempts:  # a summary written before restarts: one attempt each
+            object.__setattr__(self, "attempts", [1] * len(self.seeds))
 
     @property
     def success_rate(self) -> float:
@@ -458,6 +464,7 @@ def summarise_points(episodes: Sequence[Attempts], labels: Sequence[tuple[str, f
             sim_steps=[e.sim_steps for e in group],
             seconds=[e.seconds for e in group],
             phases=[phase_costs(e.chosen) for e in group],
+            attempts=[len(e.demos) for e in group],
         )
         for (env_id, method, budget), group in sorted(groups.items())
     ]
@@ -540,7 +547,8 @@ def markdown_points(points: Sequence[Point]) -> str:
         low, high = p.success_interval
         share = "" if ref is None else f" ({p.mean_return / ref.mean_return:.0%})"
         per_seed = ", ".join(
-            f"{seed}: {value:.1f}{'✓' if solved else ''}" for seed, value, solved in zip(p.seeds, p.returns, p.solved)
+            f"{seed}: {value:.1f}{'✓' if solved else ''}{f' ({n} attempts)' if n > 1 else ''}"
+            for seed, value, solved, n in zip(p.seeds, p.returns, p.solved, p.attempts)
         )
         cells = [
             p.env_id.removesuffix("-v0"),
