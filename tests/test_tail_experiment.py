@@ -89,11 +89,12 @@ def test_pairs_count_each_task_and_all_of_them_on_the_episodes_both_arms_ran():
         tail("B-v0", 0, BASE, True, 3.0), tail("B-v0", 0, "s", False, 1.0),
         tail("B-v0", 1, BASE, True, 3.0),  # its other arm has not run: left out of the pairing
     ]  # fmt: skip
-    pairs = {p.group: p for p in pair_tails(tails, "s")}
+    pairs = {p.env_id: p for p in pair_tails(tails, "s")}
     assert list(pairs) == ["A-v0", "B-v0", "all"]
     assert (pairs["A-v0"].solved, pairs["A-v0"].against_solved) == ([True, True], [False, True])
     assert (pairs["B-v0"].solved, pairs["B-v0"].against_solved) == ([False], [True])
-    assert len(pairs["all"].sources) == 3 and np.mean(pairs["all"].returns) == pytest.approx(4.0 / 3)
+    assert (pairs["all"].wins, pairs["all"].losses) == (1, 1)
+    assert len(pairs["all"].seeds) == 3 and np.mean(pairs["all"].returns) == pytest.approx(4.0 / 3)
 
 
 def test_the_script_replans_each_arm_once_and_pairs_them(episode, tmp_path, capsys, load_script):

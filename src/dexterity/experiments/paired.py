@@ -22,12 +22,13 @@ from dexterity.planning.config import budget_label
 
 @dataclass(frozen=True)
 class Pairing:
-    """``method`` against ``against`` on one task, over the seeds both ran, in ascending order."""
+    """``method`` against ``against`` on one task, over the seeds both ran, in ascending order (the tail
+    experiment pairs episodes, its ``seeds`` their files, grouped per task and ``"all"``)."""
 
     env_id: str
     method: str
     against: str
-    seeds: list[int]
+    seeds: list[int] | list[str]
     solved: list[bool]
     against_solved: list[bool]
     returns: list[float]

@@ -25,7 +25,7 @@ import numpy as np
 
 from dexterity.data.demonstration import Demonstration, load_demonstration
 from dexterity.evaluation import columns
-from dexterity.experiments.paired import mcnemar_p
+from dexterity.experiments.paired import Pairing, mcnemar_p
 from dexterity.files import atomic_write_json
 from dexterity.overrides import parse_overrides
 from dexterity.planning.config import PlannerConfig
@@ -157,20 +157,9 @@ def read_tails(out: str | os.PathLike) -> list[Tail]:
     return [Tail(**json.loads(path.read_text())) for path in sorted(Path(out).glob("*.json"))]
 
 
-@dataclass(frozen=True)
-class TailPair:
-    """Two arms on the episodes both replanned, grouped under ``group``."""
-
-    group: str
-    sources: list[str]
-    solved: list[bool]
-    against_solved: list[bool]
-    returns: list[float]
-    against_returns: list[float]
-
-
-def pair_tails(tails: Sequence[Tail], arm: str, against: str = BASE) -> list[TailPair]:
-    """``arm`` against ``against`` per task and over every task (group ``all``), on the episodes both ran."""
+def pair_tails(tails: Sequence[Tail], arm: str, against: str = BASE) -> list[Pairing]:
+    """``arm`` against ``against`` per task and over every task (``env_id`` ``"all"``), on the episodes
+    both ran: the frontier's :class:`Pairing` with the episodes' sources for seeds."""
     by_key = {(t.source, t.start, t.arm): t for t in tails}
     keys = sorted({(t.env_id, t.source, t.start) for t in tails})
     both = [(e, by_key[(s, st, arm)], by_key[(s, st, against)]) for e, s, st in keys if (s, st, arm) in by_key
@@ -181,8 +170,10 @@ def pair_tails(tails: Sequence[Tail], arm: str, against: str = BASE) -> list[Tai
         chosen = [(a, b) for e, a, b in both if group in (e, "all")]
         if chosen:
             pairs.append(
-                TailPair(
+                Pairing(
                     group,
+                    arm,
+                    against,
                     [a.source for a, _ in chosen],
                     [a.solved for a, _ in chosen],
                     [b.solved for _, b in chosen],
@@ -193,20 +184,18 @@ def pair_tails(tails: Sequence[Tail], arm: str, against: str = BASE) -> list[Tai
     return pairs
 
 
-def format_tail_pairs(pairs: Sequence[TailPair], arm: str, against: str = BASE) -> str:
+def format_tail_pairs(pairs: Sequence[Pairing], arm: str, against: str = BASE) -> str:
     """One line per group: episodes, solved by each arm, won-lost, McNemar's p, mean return of the tail."""
     rows = []
     for p in pairs:
-        wins = sum(a and not b for a, b in zip(p.solved, p.against_solved))
-        losses = sum(b and not a for a, b in zip(p.solved, p.against_solved))
         rows.append(
             [
-                p.group,
-                str(len(p.sources)),
+                p.env_id,
+                str(len(p.seeds)),
                 f"{sum(p.solved)}",
                 f"{sum(p.against_solved)}",
-                f"{wins}-{losses}",
-                f"{mcnemar_p(wins, losses):.2f}",
+                f"{p.wins}-{p.losses}",
+                f"{mcnemar_p(p.wins, p.losses):.2f}",
                 f"{np.mean(p.returns):.2f}",
                 f"{np.mean(p.against_returns):.2f}",
             ]
