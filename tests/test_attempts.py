@@ -162,3 +162,11 @@ def test_points_say_how_many_attempts_each_seed_took_and_older_summaries_read_as
     assert read.attempts == [1]
     more = Point("EggHandOver-v0", "icem", 0.5e6, [1], [False], [3.0], [480_000], [610.0], [{}])
     assert merged_points([read], [more])[0].attempts == [1, 1]
+
+
+def test_the_figure_draws_one_line_through_a_methods_restart_limits():
+    from dexterity.experiments.frontier import line_label
+
+    assert line_label("icem") == "icem" and line_label("icem+attempts=1") == "icem+attempts=1"
+    assert line_label("icem+attempts=2") == line_label("icem+attempts=4") == "icem, restarts"
+    assert line_label("icem+attempts=3+shrink_horizon=True") == "icem+shrink_horizon=True, restarts"

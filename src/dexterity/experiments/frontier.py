@@ -566,6 +566,16 @@ def markdown_points(points: Sequence[Point]) -> str:
     return "\n".join(lines)
 
 
+def line_label(method: str) -> str:
+    """The figure's line of a method: a method with restarts shares one line over its limits
+    (``icem+attempts=2`` and ``icem+attempts=4`` are both ``icem, restarts``)."""
+    name, own = parse_preset_spec(method)
+    if own.get("attempts", 1) == 1:
+        return method
+    rest = "+".join(part for part in method.split("+")[1:] if not part.startswith("attempts="))
+    return f"{name}{'+' + rest if rest else ''}, restarts"
+
+
 RATED_SEEDS = 5
 """Seeds a point needs before the figure draws its success interval and count (fewer: a screen)."""
 
@@ -580,12 +590,13 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
     import matplotlib.pyplot as plt
 
     tasks = list(dict.fromkeys(p.env_id for p in points))
-    methods = list(dict.fromkeys(p.method for p in points))
+    methods = list(dict.fromkeys(line_label(p.method) for p in points))
     fig, axes = plt.subplots(2, len(tasks), figsize=(3.6 * len(tasks), 5.6), squeeze=False)
     for column, env_id in enumerate(tasks):
         success_ax, return_ax = axes[0, column], axes[1, column]
         for k, method in enumerate(methods):
-            mine = sorted((p for p in points if p.env_id == env_id and p.method == method), key=lambda p: p.budget)
+            mine = [p for p in points if p.env_id == env_id and line_label(p.method) == method]
+            mine.sort(key=lambda p: p.budget)
             if not mine:
                 continue
             # methods nudged apart along x (4% a method, small on a log axis) so that points of equal
