@@ -129,19 +129,46 @@ def test_a_folders_summary_keeps_its_restart_points(tmp_path):
     assert left_out == {}  # the later attempt's file is its run's, not a stranger's
 
 
-def test_the_plan_command_restarts_and_says_what_every_attempt_cost(tmp_path, capsys):
+def test_the_plan_and_evaluate_commands_count_an_episode_once_at_the_cost_of_all_its_attempts(tmp_path, capsys):
     from dexterity.cli import main
 
     tiny = ["--set", "horizon=2", "--set", "iterations=1", "--set", "population=20", "--set", "elite_frac=0.1"]
     main(["plan", "EggHandOver-v0", *tiny, "--episode-steps", "3", "--attempts", "2", "--out", str(tmp_path),
           "--threads", "1", "--no-progress"])  # fmt: skip
-    out = capsys.readouterr().out
-    assert "(attempt 2 of at most 2," in out
-    assert "restarts: 1 of 1 episodes needed more than one attempt (2 planned)" in out
+    planned = capsys.readouterr().out
+    assert "(attempt 2 of at most 2," in planned
     assert len(list(tmp_path.glob("*_seed0_attempt1.npz"))) == 1
+    main(["evaluate", str(tmp_path)])
+    evaluated = capsys.readouterr().out
+    for table in (planned, evaluated):
+        header, _, row = table.strip().splitlines()[-3:]
+        assert header.split()[-1] == "attempts" and row.split()[-1] == "2"
+        assert " 0/1 " in row  # one episode, not two
     with pytest.raises(SystemExit):
         main(["plan", "EggHandOver-v0", "--attempts", "0", "--out", str(tmp_path)])
     assert "expected a positive whole number, got '0'" in capsys.readouterr().err
+
+
+def test_a_later_attempt_joins_its_first_and_nothing_else_is_merged():
+    from dexterity.data.demonstration import Demonstration
+    from dexterity.evaluation import episodes_of, summarise
+
+    def demo(seed, attempt, solved, reward, name="icem@0.5M"):
+        config = {"method": "topdm", "name": name, **({"attempt": attempt} if attempt else {})}
+        made = Demonstration("EggHandOver-v0", seed, np.zeros(1), np.zeros(0), np.array([1, 1, 1, 3]), config=config)
+        made.record([0.0], [0.0], reward, solved, [0.0], 1.0, 100)
+        return made
+
+    demos = [demo(0, 1, True, 2.0), demo(0, 0, False, 1.0), demo(1, 0, False, 3.0), demo(1, 0, False, 3.0),
+             demo(2, 1, False, 4.0), demo(0, 0, False, 5.0, name="other")]  # fmt: skip
+    episodes = episodes_of(demos)
+    assert [(e.chosen.seed, len(e.demos), e.solved) for e in episodes] == [
+        (0, 2, True), (1, 1, False), (1, 1, False), (0, 1, False), (2, 1, False)
+    ]  # two copies of one file stay two episodes; a later attempt without its first is one of its own
+    assert episodes[0].sim_steps == 200 and episodes[0].chosen.rewards == [2.0]
+    [row, other] = summarise(demos)
+    assert (row.episodes, row.solved, row.attempts, row.mean_sim_steps) == (4, 1, 5, 125.0)
+    assert other.attempts == 0  # no restarts in that method: no column value
 
 
 def test_points_say_how_many_attempts_each_seed_took_and_older_summaries_read_as_one_each(tmp_path):

@@ -47,17 +47,9 @@ def _plan_and_summarise(runs, out: Path, threads: int, progress: bool, ray=None)
     from dexterity.planning.runs import plan_episodes
 
     episodes = plan_episodes(runs, out, threads, progress, ray)
-    demos = [episode.chosen for episode in episodes]
     print()
-    print(format_table(summarise(demos)))
-    if any(episode.limit > 1 for episode in episodes):  # the table counts the kept attempts' steps only
-        planned = [len(episode.demos) for episode in episodes]
-        steps = sum(episode.sim_steps for episode in episodes) / len(episodes)
-        print(
-            f"restarts: {sum(n > 1 for n in planned)} of {len(episodes)} episodes needed more than one attempt"
-            f" ({sum(planned)} planned); {steps:.3g} simulated steps per episode, every attempt counted"
-        )
-    return demos
+    print(format_table(summarise([demo for episode in episodes for demo in episode.demos])))
+    return [episode.chosen for episode in episodes]
 
 
 def cmd_plan(args: argparse.Namespace) -> None:

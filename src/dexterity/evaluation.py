@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from collections import defaultdict
 from collections.abc import Sequence
@@ -11,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from dexterity.data.demonstration import Demonstration
+from dexterity.planning.runs import Attempts
 
 
 def method_of(demo: Demonstration) -> str:
@@ -31,29 +33,58 @@ class Summary:
     std_return: float
     mean_sim_steps: float
     mean_seconds: float
+    attempts: int = 0
+    """Attempts planned at these episodes (random restarts), where more than one episode each; else 0."""
 
     @property
     def success_rate(self) -> float:
         return self.solved / self.episodes
 
 
-def summarise(demos: list[Demonstration]) -> list[Summary]:
-    groups: dict[tuple[str, str], list[Demonstration]] = defaultdict(list)
+def episodes_of(demos: Sequence[Demonstration]) -> list[Attempts]:
+    """The demonstrations as episodes: a restart's later attempt joins the first attempt of its
+    task, seed and configuration, so a folder planned with ``--attempts`` counts each episode once,
+    solved if an attempt solved it, at the cost of all its attempts. Every other demonstration is
+    an episode of its own (a later attempt whose first is not among them, too)."""
+
+    def key(demo: Demonstration) -> tuple[str, int, str]:
+        config = {name: value for name, value in demo.config.items() if name != "attempt"}
+        return demo.env_id, demo.seed, json.dumps(config, sort_keys=True)
+
+    episodes: list[list[Demonstration]] = []
+    first: dict[tuple[str, int, str], int] = {}
     for demo in demos:
-        groups[(demo.env_id, method_of(demo))].append(demo)
+        if not demo.config.get("attempt", 0):
+            first.setdefault(key(demo), len(episodes))
+            episodes.append([demo])
+    for demo in sorted((d for d in demos if d.config.get("attempt", 0)), key=lambda d: d.config["attempt"]):
+        if key(demo) in first:
+            episodes[first[key(demo)]].append(demo)
+        else:
+            episodes.append([demo])
+    return [Attempts(tuple(group), len(group)) for group in episodes]
+
+
+def summarise(demos: Sequence[Demonstration]) -> list[Summary]:
+    """One row per environment and method over its episodes (:func:`episodes_of`)."""
+    groups: dict[tuple[str, str], list[Attempts]] = defaultdict(list)
+    for episode in episodes_of(demos):
+        groups[(episode.chosen.env_id, method_of(episode.chosen))].append(episode)
     rows = []
     for (env_id, method), group in sorted(groups.items()):
-        returns = np.array([sum(d.rewards) for d in group])
+        returns = np.array([sum(e.chosen.rewards) for e in group])
+        attempts = sum(len(e.demos) for e in group)
         rows.append(
             Summary(
                 env_id=env_id,
                 method=method,
                 episodes=len(group),
-                solved=sum(d.solved for d in group),
+                solved=sum(e.solved for e in group),
                 mean_return=float(returns.mean()),
                 std_return=float(returns.std()),
-                mean_sim_steps=float(np.mean([sum(d.plan_sim_steps) for d in group])),
-                mean_seconds=float(np.mean([sum(d.plan_seconds) for d in group])),
+                mean_sim_steps=float(np.mean([e.sim_steps for e in group])),
+                mean_seconds=float(np.mean([e.seconds for e in group])),
+                attempts=attempts if attempts > len(group) else 0,
             )
         )
     return rows
@@ -77,16 +108,18 @@ def format_table(rows: list[Summary]) -> str:
     """Columns as wide as their longest entry (a run named after its overrides is long)."""
     env_w = max([len("environment"), *(len(r.env_id) for r in rows)])
     method_w = max([len("method"), *(len(r.method) for r in rows)])
+    restarts = any(r.attempts for r in rows)  # a column only where some episode was planned again
     header = f"{'environment':{env_w}s} {'method':{method_w}s} {'solved':>9s} {'return':>15s}"
-    header += f" {'sim steps':>11s} {'time/ep':>9s}"
+    header += f" {'sim steps':>11s} {'time/ep':>9s}" + (f" {'attempts':>8s}" if restarts else "")
     lines = [header, "-" * len(header)]
     for r in rows:
         # imported trajectories do not record their cost: shown as "-"
         steps = f"{r.mean_sim_steps:11.3g}" if r.mean_sim_steps > 0 else f"{'-':>11s}"
         seconds = f"{r.mean_seconds:8.1f}s" if np.isfinite(r.mean_seconds) else f"{'-':>9s}"
+        attempts = f" {r.attempts or r.episodes:8d}" if restarts else ""
         lines.append(
             f"{r.env_id:{env_w}s} {r.method:{method_w}s} {r.solved:>4d}/{r.episodes:<4d} "
-            f"{r.mean_return:8.2f} ± {r.std_return:5.2f} {steps} {seconds}"
+            f"{r.mean_return:8.2f} ± {r.std_return:5.2f} {steps} {seconds}{attempts}"
         )
     return "\n".join(lines)
 
