@@ -163,7 +163,11 @@ def test_a_later_attempt_joins_its_first_and_nothing_else_is_merged():
              demo(2, 1, False, 4.0), demo(0, 0, False, 5.0, name="other")]  # fmt: skip
     episodes = episodes_of(demos)
     assert [(e.chosen.seed, len(e.demos), e.solved) for e in episodes] == [
-        (0, 2, True), (1, 1, False), (1, 1, False), (0, 1, False), (2, 1, False)
+        (0, 2, True),
+        (1, 1, False),
+        (1, 1, False),
+        (0, 1, False),
+        (2, 1, False),
     ]  # two copies of one file stay two episodes; a later attempt without its first is one of its own
     assert episodes[0].sim_steps == 200 and episodes[0].chosen.rewards == [2.0]
     [row, other] = summarise(demos)
