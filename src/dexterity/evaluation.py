@@ -58,10 +58,11 @@ def episodes_of(demos: Sequence[Demonstration]) -> list[Attempts]:
             first.setdefault(key(demo), len(episodes))
             episodes.append([demo])
     for demo in sorted((d for d in demos if d.config.get("attempt", 0)), key=lambda d: d.config["attempt"]):
-        if key(demo) in first:
-            episodes[first[key(demo)]].append(demo)
-        else:
+        index = first.get(key(demo))
+        if index is None:
             episodes.append([demo])
+        else:
+            episodes[index].append(demo)
     return [Attempts(tuple(group), len(group)) for group in episodes]
 
 

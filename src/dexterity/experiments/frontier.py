@@ -151,9 +151,7 @@ def frontier_runs(
         for method in methods:
             name, own = parse_preset_spec(method)
             settings = {**own, **(overrides or {})}
-            attempts = settings.pop("attempts", 1)
-            if not isinstance(attempts, int) or isinstance(attempts, bool) or attempts < 1:
-                raise ValueError(f"attempts must be a whole number of at least 1, got {attempts!r} in {method!r}")
+            attempts = attempts_of(method, settings.pop("attempts", 1))
             base = preset(name, **settings)
             steps = {env_id: Run(env_id, base, 0, episode_steps).steps for env_id in tasks}
             episode_budget = {
@@ -196,7 +194,7 @@ def run_frontier(
     out = Path(out)
     planned = frontier_runs(tasks, methods, budgets, seeds, overrides, episode_steps, per_50_steps)
     if not plan:
-        return _summarise_finished(out, [(item, _finished(item[0], out)) for item in planned], merge=True)
+        return _summarise_finished(out, [(item, read_attempts(item[0], out)) for item in planned], merge=True)
     episodes = plan_episodes([run for run, _, _ in planned], out, threads, progress, ray)
     points = summarise_points(episodes, [(method, budget) for _, method, budget in planned])
     _write(out, merged_points(merged_points(read_points(out), _unsummarised(out, planned)), points))
@@ -209,7 +207,7 @@ def _unsummarised(out: Path, planned: list[tuple[Run, str, float]]) -> list[Poin
     until ``--summarise-folder``."""
     names = {run.path(out).name for run, _, _ in planned}
     others = [item for item in folder_runs(out)[0] if item[0].path(out).name not in names]
-    finished = [(item, episode) for item in others if (episode := _finished(item[0], out)) is not None]
+    finished = [(item, episode) for item in others if (episode := read_attempts(item[0], out)) is not None]
     return summarise_points([episode for _, episode in finished], [(m, budget) for (_, m, budget), _ in finished])
 
 
@@ -255,7 +253,7 @@ def summarise_folder(out: str | os.PathLike) -> tuple[list[Point], dict[str, lis
     files left out, by why (``unfinished``, ``not a frontier run``), so none is left out without a word."""
     planned, foreign = folder_runs(out)
     planned += _restart_runs(out, planned)
-    read = [(item, _finished(item[0], Path(out))) for item in planned]
+    read = [(item, read_attempts(item[0], out)) for item in planned]
     left_out = {
         "unfinished": [_run_name(item[0], out) for item, episode in read if episode is None],
         "not a frontier run": foreign,
@@ -264,14 +262,20 @@ def summarise_folder(out: str | os.PathLike) -> tuple[list[Point], dict[str, lis
     return points, {why: names for why, names in left_out.items() if names}
 
 
+def attempts_of(method: str, attempts: object = None) -> int:
+    """The most attempts at each episode that ``method`` allows (``icem+attempts=4``: 4; 1 without
+    restarts), or that ``attempts`` gives it, checked to be a whole number of at least 1."""
+    if attempts is None:
+        attempts = parse_preset_spec(method)[1].get("attempts", 1)
+    if not isinstance(attempts, int) or isinstance(attempts, bool) or attempts < 1:
+        raise ValueError(f"attempts must be a whole number of at least 1, got {attempts!r} in {method!r}")
+    return attempts
+
+
 def _restart_runs(out: str | os.PathLike, planned: list[tuple[Run, str, float]]) -> list[tuple[Run, str, float]]:
     """The runs of the methods with restarts that ``out``'s summary names, on every seed whose first
     attempt is among ``planned``."""
-    chains = {
-        (p.env_id, p.method, p.budget)
-        for p in read_points(out)
-        if parse_preset_spec(p.method)[1].get("attempts", 1) != 1
-    }
+    chains = {(p.env_id, p.method, p.budget) for p in read_points(out) if attempts_of(p.method) > 1}
     runs = []
     for env_id, method, budget in sorted(chains):
         [(first, _, _)] = frontier_runs([env_id], [method], [budget], [0])
@@ -339,11 +343,6 @@ def merged_points(earlier: Sequence[Point], now: Sequence[Point]) -> list[Point]
             point = dataclasses.replace(point, **{name: [getattr(p, name)[i] for p, i in chosen] for name in PER_SEED})
         merged[_key(point)] = point
     return sorted(merged.values(), key=_key)
-
-
-def _finished(run: Run, out: Path) -> Attempts | None:
-    """The run's attempts if they are complete, read once; None while unplanned or unfinished."""
-    return read_attempts(run, out)
 
 
 @functools.cache
@@ -569,9 +568,9 @@ def markdown_points(points: Sequence[Point]) -> str:
 def line_label(method: str) -> str:
     """The figure's line of a method: a method with restarts shares one line over its limits
     (``icem+attempts=2`` and ``icem+attempts=4`` are both ``icem, restarts``)."""
-    name, own = parse_preset_spec(method)
-    if own.get("attempts", 1) == 1:
+    if attempts_of(method) == 1:
         return method
+    name = parse_preset_spec(method)[0]
     rest = "+".join(part for part in method.split("+")[1:] if not part.startswith("attempts="))
     return f"{name}{'+' + rest if rest else ''}, restarts"
 

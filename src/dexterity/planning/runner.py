@@ -60,7 +60,7 @@ def plan_episode(
     The finished demonstration is also left at ``checkpoint`` (a complete demonstration file),
     which is locked while the run goes on (:class:`~dexterity.files.RunLock`). ``attempt`` picks
     the planner's random stream: attempt k > 0 plans the same reset again with another one (random
-    restarts, :mod:`dexterity.planning.attempts`), and its demonstration records which.
+    restarts, :mod:`dexterity.planning.runs`), and its demonstration records which.
     """
     steps = episode_steps or paper_episode_steps(env_id)
     config.check_episode(steps)

@@ -115,29 +115,37 @@ def describe_attempts(episode: Attempts, out: str | os.PathLike) -> str:
 def plan_attempts(run: Run, out: str | os.PathLike, nthread: int = 0, progress: bool = True) -> Attempts:
     """Plan one episode's attempts into ``out`` one after another (each resuming from its file) until
     one solves it: one job, since whether attempt k is needed depends on attempt k - 1."""
-    demos = []
-    for one in run.attempt_runs():
-        path = one.path(out)
-        demos.append(
-            plan_episode(one.env_id, one.config, one.seed, one.episode_steps, path, nthread, progress, one.attempt)
+
+    def planned(one: Run) -> Demonstration:
+        return plan_episode(
+            one.env_id, one.config, one.seed, one.episode_steps, one.path(out), nthread, progress, one.attempt
         )
-        if demos[-1].solved:
-            break
-    return Attempts(tuple(demos), run.attempts)
+
+    return _attempts(run, planned)
 
 
 def read_attempts(run: Run, out: str | os.PathLike) -> Attempts | None:
     """A run's attempts as its files in ``out`` hold them, read once; None until they are all finished
     (one unplanned or unfinished where an earlier attempt left the episode unsolved)."""
+
+    def finished(one: Run) -> Demonstration | None:
+        path = one.path(out)
+        demo = load_demonstration(path) if path.is_file() else None
+        return demo if demo is not None and demo.steps == one.steps else None
+
+    return _attempts(run, finished)
+
+
+def _attempts(run: Run, attempt: Callable[[Run], Demonstration | None]) -> Attempts | None:
+    """``attempt`` of each of the run's attempts in order, up to the first that solves the episode;
+    None as soon as one gives None."""
     demos = []
-    for single in run.attempt_runs():
-        path = single.path(out)
-        if not path.is_file():
+    for one in run.attempt_runs():
+        demo = attempt(one)
+        if demo is None:
             return None
-        demos.append(load_demonstration(path))
-        if demos[-1].steps != run.steps:
-            return None
-        if demos[-1].solved:
+        demos.append(demo)
+        if demo.solved:
             break
     return Attempts(tuple(demos), run.attempts)
 
