@@ -41,7 +41,7 @@ def test_the_arms_share_the_first_step_and_shrinking_rolls_out_only_the_steps_le
 def test_the_warm_start_is_the_executed_actions_uncoupled(episode):
     from dexterity.coupling import couple_sequence
     from dexterity.data.demonstration import load_demonstration
-    from dexterity.experiments.tail import warm_start
+    from dexterity.planning.branch import warm_start
 
     demo = load_demonstration(episode)
     actions = np.asarray(demo.actions)

@@ -8,6 +8,7 @@ exit with status 2 instead of a traceback.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import subprocess
@@ -61,11 +62,11 @@ def cmd_plan(args: argparse.Namespace) -> None:
     from dexterity.planning.runs import Run
 
     config = preset(args.preset, **parse_overrides(args.set))
+    shape = Run(args.env_id, config, 0, args.episode_steps, attempts=args.attempts, restart_tail=args.restart_tail)
     if args.sim_steps is not None:  # the frontier's scaling, so its runs and these share their files
-        steps = Run(args.env_id, config, 0, args.episode_steps).steps
-        config = scaled_to_budget(config, args.sim_steps / args.attempts, steps)
+        config = scaled_to_budget(config, args.sim_steps / shape.shares, shape.steps)
     seeds = range(args.seed, args.seed + args.episodes)
-    runs = [Run(args.env_id, config, seed, args.episode_steps, attempts=args.attempts) for seed in seeds]
+    runs = [dataclasses.replace(shape, config=config, seed=seed) for seed in seeds]
     _plan_and_summarise(runs, Path(args.out), args.threads, not args.no_progress, args.ray)
 
 
@@ -332,6 +333,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="random restarts: an episode left unsolved is planned again from its reset with another random"
         " stream, up to N attempts in all; the first that solves it is kept (default 1)",
+    )
+    p.add_argument(
+        "--restart-tail",
+        type=int,
+        default=0,
+        metavar="K",
+        help="with --attempts: each later attempt takes the first attempt's steps but the last K and plans"
+        " only those again (branch restarts; default 0, the whole episode from its reset)",
     )
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--episodes", type=int, default=1, help="episodes, seeds seed..seed+episodes-1")

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from dexterity.data.demonstration import Demonstration
+from dexterity.planning.branch import BRANCH_KEYS
 from dexterity.planning.runs import Attempts
 
 
@@ -43,12 +44,12 @@ class Summary:
 
 def episodes_of(demos: Sequence[Demonstration]) -> list[Attempts]:
     """The demonstrations as episodes: a restart's later attempt joins the first attempt of its
-    task, seed and configuration, so a folder planned with ``--attempts`` counts each episode once,
+    task, seed and configuration (a branch too), so a folder planned with ``--attempts`` counts each episode once,
     solved if an attempt solved it, at the cost of all its attempts. Every other demonstration is
     an episode of its own (a later attempt whose first is not among them, too)."""
 
     def key(demo: Demonstration) -> tuple[str, int, str]:
-        config = {name: value for name, value in demo.config.items() if name != "attempt"}
+        config = {name: value for name, value in demo.config.items() if name not in BRANCH_KEYS}
         return demo.env_id, demo.seed, json.dumps(config, sort_keys=True)
 
     episodes: list[list[Demonstration]] = []

@@ -152,16 +152,25 @@ def frontier_runs(
             name, own = parse_preset_spec(method)
             settings = {**own, **(overrides or {})}
             attempts = attempts_of(method, settings.pop("attempts", 1))
+            tail = settings.pop("restart_tail", 0)
             base = preset(name, **settings)
-            steps = {env_id: Run(env_id, base, 0, episode_steps).steps for env_id in tasks}
+            shape = {
+                env_id: Run(env_id, base, 0, episode_steps, attempts=attempts, restart_tail=tail) for env_id in tasks
+            }
+            steps = {env_id: run.steps for env_id, run in shape.items()}
             episode_budget = {
                 env_id: budget * steps[env_id] / GOAL_EPISODE_STEPS if per_50_steps else budget for env_id in tasks
             }
             configs = {
-                env_id: scaled_to_budget(base, episode_budget[env_id] / attempts, steps[env_id]) for env_id in tasks
+                env_id: scaled_to_budget(base, episode_budget[env_id] / shape[env_id].shares, steps[env_id])
+                for env_id in tasks
             }
             runs.extend(
-                (Run(env_id, configs[env_id], seed, episode_steps, attempts=attempts), method, episode_budget[env_id])
+                (
+                    Run(env_id, configs[env_id], seed, episode_steps, attempts=attempts, restart_tail=tail),
+                    method,
+                    episode_budget[env_id],
+                )
                 for seed in seeds
                 for env_id in tasks
             )
@@ -212,10 +221,11 @@ def _unsummarised(out: Path, planned: list[tuple[Run, str, float]]) -> list[Poin
 
 
 RUN_FILE = re.compile(
-    r"(?P<env_id>[^_]+)_(?P<method>.+)@(?P<budget>[0-9.e+-]+)M_seed(?P<seed>[0-9]+)(_attempt(?P<attempt>[0-9]+))?\.npz"
+    r"(?P<env_id>[^_]+)_(?P<method>.+)@(?P<budget>[0-9.e+-]+)M_seed(?P<seed>[0-9]+)"
+    r"((_from(?P<branch>[0-9]+))?_attempt(?P<attempt>[0-9]+))?\.npz"
 )
 """A frontier run's file name: ``{task}_{method}@{budget}M_seed{seed}.npz`` (:func:`scaled_to_budget`),
-``..._attempt{k}.npz`` for a restart's later attempts."""
+``..._attempt{k}.npz`` for a restart's later attempts, ``..._from{s}_attempt{k}.npz`` for a branch's."""
 
 
 def folder_runs(out: str | os.PathLike) -> tuple[list[tuple[Run, str, float]], list[str]]:
@@ -567,12 +577,14 @@ def markdown_points(points: Sequence[Point]) -> str:
 
 def line_label(method: str) -> str:
     """The figure's line of a method: a method with restarts shares one line over its limits
-    (``icem+attempts=2`` and ``icem+attempts=4`` are both ``icem, restarts``)."""
+    (``icem+attempts=2`` and ``icem+attempts=4`` are both ``icem, restarts``; with
+    ``restart_tail=10``, ``icem, restarts of the last 10 steps``)."""
     if attempts_of(method) == 1:
         return method
-    name = parse_preset_spec(method)[0]
-    rest = "+".join(part for part in method.split("+")[1:] if not part.startswith("attempts="))
-    return f"{name}{'+' + rest if rest else ''}, restarts"
+    name, settings = parse_preset_spec(method)
+    rest = "+".join(part for part in method.split("+")[1:] if not part.startswith(("attempts=", "restart_tail=")))
+    tail = settings.get("restart_tail", 0)
+    return f"{name}{'+' + rest if rest else ''}, restarts{f' of the last {tail} steps' if tail else ''}"
 
 
 RATED_SEEDS = 5

@@ -7,8 +7,9 @@ it leaves alone, and the episodes' own spread drowns a difference confined to th
 recorded episode is restored at step ``start`` and its remaining steps are planned again by every
 arm from that same state, with the same random stream and the executed action before it, so the
 arms differ in the option and in nothing else. A finished file keeps no planner state, so every arm
-is warm-started from the actions the episode went on to execute (:func:`warm_start`), with no banked
-iterations: the arms are compared with each other, not with the episode as first planned.
+is warm-started from the actions the episode went on to execute, as a branch restart is
+(:func:`~dexterity.planning.branch.start_branch`), with no banked iterations: the arms are compared
+with each other, not with the episode as first planned.
 """
 
 from __future__ import annotations
@@ -28,9 +29,9 @@ from dexterity.evaluation import columns
 from dexterity.experiments.paired import Pairing, mcnemar_p
 from dexterity.files import atomic_write_json
 from dexterity.overrides import parse_overrides
+from dexterity.planning.branch import start_branch
 from dexterity.planning.config import PlannerConfig
 from dexterity.planning.runner import start_run
-from dexterity.sim.state import Snapshot
 
 BASE = "as planned"
 """The arm that replans with the episode's own configuration."""
@@ -68,21 +69,6 @@ def arm_config(demo: Demonstration, arm: str) -> PlannerConfig:
     return config if arm == BASE else config.with_overrides(**parse_overrides(arm.split("+")))
 
 
-def warm_start(demo: Demonstration, config: PlannerConfig, start: int) -> np.ndarray | None:
-    """The means of the plan the episode executed from step ``start - 1`` on, what a planner at
-    ``start`` carries over: the recorded actions uncoupled, ``mu_s = (a_s - (1 - beta) a_{s-1}) / beta``,
-    held at the last one past the episode's end. None where there is nothing to carry (no carry-over,
-    spline knots, or no action before ``start - 1``), and the arms then start from fresh noise."""
-    if not config.carry_over or config.knots or start < 2:
-        return None
-    actions = np.asarray(demo.actions, dtype=np.float64)
-    length = config.horizon + config.lookahead
-    executed = actions[start - 1 : start - 1 + length]
-    means = (executed - (1.0 - config.beta) * actions[start - 2 : start - 2 + len(executed)]) / config.beta
-    held = np.broadcast_to(actions[-1], (length - len(means), actions.shape[1]))  # mu = a holds a constant
-    return np.clip(np.concatenate([means, held]), -1.0, 1.0)
-
-
 def _tail_rng(seed: int, start: int) -> np.random.Generator:
     """One stream per episode and start, the same for every arm (the pairing), apart from the runner's."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2, start)))
@@ -101,18 +87,8 @@ def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Ta
     try:
         if not np.array_equal(fresh.goal, demo.goal):
             raise ValueError(f"{demo.env_id} seed {demo.seed} resets to another goal than the episode's")
-        env.set_state(Snapshot(demo.states[start - 1], demo.goal, start))
-        best = warm_start(demo, config, start)
-        planner.load_state_dict(
-            {
-                "previous_best": best,
-                "previous_elites": best[None] if config.keep_elites and best is not None else None,
-                "previous_action": demo.actions[start - 1],
-                "has_previous_action": True,
-                "bank": 0,
-                "rng": _tail_rng(demo.seed, start).bit_generator.state,
-            }
-        )
+        planner.rng.bit_generator.state = _tail_rng(demo.seed, start).bit_generator.state
+        start_branch(env, planner, demo, start)
         for t in range(start, steps):
             action, stats = planner.plan(env.get_state(), t)
             _, reward, _, _, info = env.step(action)

@@ -22,6 +22,7 @@ from tqdm.auto import tqdm
 from dexterity.data.demonstration import Demonstration, DemonstrationError, load_demonstration
 from dexterity.envs.registry import OTHER_PLANNING_ENVS, make_planning_env, task_spec
 from dexterity.files import RunLock
+from dexterity.planning.branch import branch_record, start_branch
 from dexterity.planning.config import PlannerConfig
 from dexterity.planning.planner import Planner
 from dexterity.provenance import library_versions
@@ -39,10 +40,12 @@ def paper_episode_steps(env_id: str) -> int:
     return PAPER_EPISODE_STEPS.get(task_spec(env_id).family, TWO_HAND_EPISODE_STEPS)
 
 
-def _planner_rng(seed: int, attempt: int = 0) -> np.random.Generator:
+def _planner_rng(seed: int, attempt: int = 0, restart_step: int = 0) -> np.random.Generator:
     """A stream of its own, independent of the environment's reset stream; each later attempt at the
-    same episode (same reset) draws from another, so attempt 0 is the episode as it always was."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1, attempt) if attempt else (1,)))
+    same episode (same reset) draws from another, so attempt 0 is the episode as it always was, and
+    a branch from step s another again."""
+    key = (1, attempt, restart_step) if restart_step else (1, attempt) if attempt else (1,)
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
 def plan_episode(
@@ -54,30 +57,45 @@ def plan_episode(
     nthread: int = 0,
     progress: bool = True,
     attempt: int = 0,
+    branch_of: Demonstration | None = None,
+    restart_step: int = 0,
 ) -> Demonstration:
     """Plan and execute one episode; with ``checkpoint``, resume from it if it exists.
 
     The finished demonstration is also left at ``checkpoint`` (a complete demonstration file),
     which is locked while the run goes on (:class:`~dexterity.files.RunLock`). ``attempt`` picks
     the planner's random stream: attempt k > 0 plans the same reset again with another one (random
-    restarts, :mod:`dexterity.planning.runs`), and its demonstration records which.
+    restarts, :mod:`dexterity.planning.runs`), and its demonstration records which. With
+    ``restart_step`` s > 0 the attempt is a branch of ``branch_of``, the episode's first attempt: it
+    takes that attempt's first s steps and plans the rest (:mod:`dexterity.planning.branch`).
     """
     steps = episode_steps or paper_episode_steps(env_id)
     config.check_episode(steps)
     if attempt < 0:
         raise ValueError(f"attempt must be non-negative, got {attempt}")
+    if restart_step and (attempt == 0 or branch_of is None):
+        raise ValueError(f"a branch from step {restart_step} needs a later attempt and the first attempt to branch off")
     with RunLock(checkpoint) if checkpoint is not None else nullcontext():
-        return _plan_episode(env_id, config, seed, steps, checkpoint, nthread, progress, attempt)
+        return _plan_episode(
+            env_id, config, seed, steps, checkpoint, nthread, progress, attempt, branch_of, restart_step
+        )
 
 
-def _plan_episode(env_id, config, seed, steps, checkpoint, nthread, progress, attempt) -> Demonstration:
-    env, demo, engine, planner = start_run(env_id, config, seed, steps, nthread, attempt)
+def _plan_episode(
+    env_id, config, seed, steps, checkpoint, nthread, progress, attempt, branch_of, restart_step
+) -> Demonstration:
+    env, demo, engine, planner = start_run(env_id, config, seed, steps, nthread, attempt, restart_step)
     try:
-        if checkpoint is not None and Path(checkpoint).exists():
+        resuming = checkpoint is not None and Path(checkpoint).exists()
+        if resuming or restart_step:
             fresh = demo
-            demo = resume_run(Path(checkpoint), fresh, planner)
-            if demo.steps:
-                env.set_state(Snapshot(demo.states[-1], demo.goal, demo.steps))
+            if resuming:
+                demo = resume_run(Path(checkpoint), fresh, planner)
+                if demo.steps:
+                    env.set_state(Snapshot(demo.states[-1], demo.goal, demo.steps))
+            else:  # a branch's first step: the first attempt's steps before it, planned by its libraries
+                demo = branch_record(fresh, branch_of, restart_step)
+                start_branch(env, planner, branch_of, restart_step)
             changed = {name: v for name, v in fresh.versions.items() if demo.versions.get(name) != v}
             if changed and demo.steps < steps:  # the rest is planned by other libraries: the file says so
                 demo.versions = {**demo.versions, f"from step {demo.steps}": changed}
@@ -87,11 +105,14 @@ def _plan_episode(env_id, config, seed, steps, checkpoint, nthread, progress, at
     return demo
 
 
-def start_run(env_id: str, config: PlannerConfig, seed: int, steps: int, nthread: int = 0, attempt: int = 0):
+def start_run(
+    env_id: str, config: PlannerConfig, seed: int, steps: int, nthread: int = 0, attempt: int = 0, restart_step: int = 0
+):
     """A run's environment reset to ``seed``, its empty demonstration, its engine and planner.
 
-    The caller closes the engine. A later attempt's configuration record says which it is (and so a
-    checkpoint of one attempt never resumes another); attempt 0's records what it always has.
+    The caller closes the engine. A later attempt's configuration record says which it is, and a
+    branch's from which step (so a checkpoint of one attempt never resumes another); attempt 0's
+    records what it always has.
     """
     env = make_planning_env(env_id)
     env.reset(seed=seed)
@@ -102,11 +123,16 @@ def start_run(env_id: str, config: PlannerConfig, seed: int, steps: int, nthread
         initial_state=read_state(model, env.data),
         goal=env.goal,
         layout=np.array([model.nq, model.nv, model.nu, state_size(model)]),
-        config={**config.record(), "episode_steps": steps, **({"attempt": attempt} if attempt else {})},
+        config={
+            **config.record(),
+            "episode_steps": steps,
+            **({"attempt": attempt} if attempt else {}),
+            **({"restart_step": restart_step} if restart_step else {}),
+        },
         versions=library_versions(),
     )
     engine = RolloutEngine(env.task, chunk=min(config.population, 1024), nthread=nthread)
-    return env, demo, engine, Planner(config, engine, steps, _planner_rng(seed, attempt))
+    return env, demo, engine, Planner(config, engine, steps, _planner_rng(seed, attempt, restart_step))
 
 
 def _plan_steps(env, planner: Planner, demo: Demonstration, steps: int, checkpoint, progress: bool) -> None:

@@ -12,7 +12,9 @@ run out. Trajectory optimisers restart so because whether a plan finds the throw
 its samples than on how many there are; a demonstration needs one attempt that works, and the
 price, every attempt's simulated steps, is counted (:class:`Attempts`). Attempt 0 is the run
 planned without restarts, file and all, so restarts extend finished experiments instead of
-repeating them.
+repeating them. With :attr:`Run.restart_tail` the later attempts are branches: each takes attempt
+0's record up to its last ``restart_tail`` steps and plans only those again
+(:mod:`dexterity.planning.branch`), at that fraction of an attempt's price.
 """
 
 from __future__ import annotations
@@ -39,31 +41,52 @@ class Run:
     episode_steps: int | None = None  # None: the paper's for this task
     attempt: int = 0  # which attempt at this episode: the planner's random stream (runner.plan_episode)
     attempts: int = 1  # the most attempts plan_episodes makes at it (random restarts), from attempt 0
+    restart_tail: int = 0  # a later attempt replans only the episode's last this many steps; 0: all of it
 
     def __post_init__(self) -> None:
         if self.attempt < 0 or self.attempts < 1:
             raise ValueError(f"a run needs attempt >= 0 and attempts >= 1, got {self.attempt} and {self.attempts}")
         if self.attempts > 1 and self.attempt:
             raise ValueError(f"restarts begin at attempt 0, not {self.attempt}")
+        tail = self.restart_tail
+        if isinstance(tail, bool) or not isinstance(tail, int) or tail and not 0 < tail < self.steps:
+            raise ValueError(
+                f"restart_tail must be a whole number of steps inside the {self.steps}-step episode, got {tail!r}"
+            )
+
+    @property
+    def shares(self) -> float:
+        """How many whole attempts' worth of steps the episode's attempts may cost: one for each
+        attempt, or with branches one for the first and each branch its fraction of the episode."""
+        return 1 + (self.attempts - 1) * (self.restart_tail / self.steps if self.restart_tail else 1)
+
+    @property
+    def restart_step(self) -> int:
+        """The step a later attempt plans from: 0 (the reset), or the first of the last ``restart_tail``."""
+        return self.steps - self.restart_tail if self.restart_tail and self.attempt else 0
 
     def attempt_runs(self) -> list[Run]:
         """The run of each attempt, in order, each a single attempt with its own file."""
         if self.attempts == 1:
             return [self]
-        return [dataclasses.replace(self, attempt=k, attempts=1) for k in range(self.attempts)]
+        first = dataclasses.replace(self, attempts=1, restart_tail=0)  # the run planned without restarts
+        return [first, *(dataclasses.replace(self, attempt=k, attempts=1) for k in range(1, self.attempts))]
 
     @property
     def steps(self) -> int:
         return self.episode_steps or paper_episode_steps(self.env_id)
 
     def path(self, out: str | os.PathLike) -> Path:
-        return run_path(out, self.env_id, self.config.name, self.seed, self.attempt)
+        return run_path(out, self.env_id, self.config.name, self.seed, self.attempt, self.restart_step)
 
 
-def run_path(out: str | os.PathLike, env_id: str, config_name: str, seed: int, attempt: int = 0) -> Path:
+def run_path(
+    out: str | os.PathLike, env_id: str, config_name: str, seed: int, attempt: int = 0, restart_step: int = 0
+) -> Path:
     """``{out}/{env_id}_{config_name}_seed{seed}.npz``: the run's demonstration and checkpoint; a
-    later attempt at the same episode adds ``_attempt{k}``."""
-    return Path(out) / f"{env_id}_{config_name}_seed{seed}{f'_attempt{attempt}' if attempt else ''}.npz"
+    later attempt at the same episode adds ``_attempt{k}``, a branch from step s ``_from{s}_attempt{k}``."""
+    branch = f"_from{restart_step}" if restart_step else ""
+    return Path(out) / f"{env_id}_{config_name}_seed{seed}{branch}{f'_attempt{attempt}' if attempt else ''}.npz"
 
 
 def describe_run(demo: Demonstration, out: str | os.PathLike) -> str:
@@ -71,7 +94,7 @@ def describe_run(demo: Demonstration, out: str | os.PathLike) -> str:
     verdict = "solved" if demo.solved else "not solved"
     name = demo.config.get("name", "custom")
     attempt = demo.config.get("attempt", 0)
-    path = run_path(out, demo.env_id, name, demo.seed, attempt)
+    path = run_path(out, demo.env_id, name, demo.seed, attempt, demo.config.get("restart_step", 0))
     which = f" attempt {attempt}" if attempt else ""
     return f"{demo.env_id} {name} seed {demo.seed}{which}: {verdict}, return {sum(demo.rewards):.2f} -> {path}"
 
@@ -95,12 +118,18 @@ class Attempts:
 
     @property
     def sim_steps(self) -> int:
-        """Environment steps simulated by every attempt planned: what the kept demonstration cost."""
-        return sum(int(sum(demo.plan_sim_steps)) for demo in self.demos)
+        """Environment steps simulated by every attempt planned: what the kept demonstration cost. A
+        branch's steps before its branch step are its first attempt's, counted once."""
+        return sum(int(sum(demo.plan_sim_steps[_own_from(demo) :])) for demo in self.demos)
 
     @property
     def seconds(self) -> float:
-        return sum(float(sum(demo.plan_seconds)) for demo in self.demos)
+        return sum(float(sum(demo.plan_seconds[_own_from(demo) :])) for demo in self.demos)
+
+
+def _own_from(demo: Demonstration) -> int:
+    """The first step an attempt planned itself: its branch step, or 0."""
+    return int(demo.config.get("restart_step", 0))
 
 
 def describe_attempts(episode: Attempts, out: str | os.PathLike) -> str:
@@ -116,9 +145,18 @@ def plan_attempts(run: Run, out: str | os.PathLike, nthread: int = 0, progress: 
     """Plan one episode's attempts into ``out`` one after another (each resuming from its file) until
     one solves it: one job, since whether attempt k is needed depends on attempt k - 1."""
 
-    def planned(one: Run) -> Demonstration:
+    def planned(one: Run, first: Demonstration | None) -> Demonstration:
         return plan_episode(
-            one.env_id, one.config, one.seed, one.episode_steps, one.path(out), nthread, progress, one.attempt
+            one.env_id,
+            one.config,
+            one.seed,
+            one.episode_steps,
+            one.path(out),
+            nthread,
+            progress,
+            one.attempt,
+            first,
+            one.restart_step,
         )
 
     return _attempts(run, planned)
@@ -128,7 +166,7 @@ def read_attempts(run: Run, out: str | os.PathLike) -> Attempts | None:
     """A run's attempts as its files in ``out`` hold them, read once; None until they are all finished
     (one unplanned or unfinished where an earlier attempt left the episode unsolved)."""
 
-    def finished(one: Run) -> Demonstration | None:
+    def finished(one: Run, first: Demonstration | None) -> Demonstration | None:
         path = one.path(out)
         demo = load_demonstration(path) if path.is_file() else None
         return demo if demo is not None and demo.steps == one.steps else None
@@ -136,12 +174,12 @@ def read_attempts(run: Run, out: str | os.PathLike) -> Attempts | None:
     return _attempts(run, finished)
 
 
-def _attempts(run: Run, attempt: Callable[[Run], Demonstration | None]) -> Attempts | None:
-    """``attempt`` of each of the run's attempts in order, up to the first that solves the episode;
-    None as soon as one gives None."""
-    demos = []
+def _attempts(run: Run, attempt: Callable[[Run, Demonstration | None], Demonstration | None]) -> Attempts | None:
+    """``attempt`` of each of the run's attempts in order (with the first's demonstration, which a
+    branch continues), up to the first that solves the episode; None as soon as one gives None."""
+    demos: list[Demonstration] = []
     for one in run.attempt_runs():
-        demo = attempt(one)
+        demo = attempt(one, demos[0] if demos else None)
         if demo is None:
             return None
         demos.append(demo)
