@@ -95,6 +95,11 @@ def test_a_branch_outside_the_episode_is_refused(tail):
         Run(TASK, TINY, 0, STEPS, attempts=2, restart_tail=tail)
 
 
+def test_a_branch_without_later_attempts_is_refused():
+    with pytest.raises(ValueError, match="restart_tail=2 branches later attempts, and this run allows none"):
+        Run(TASK, TINY, 0, STEPS, restart_tail=2)
+
+
 def test_a_branch_costs_its_share_of_an_attempt():
     assert Run(TASK, TINY, 0, 50, attempts=6, restart_tail=10).shares == 2.0
     assert Run(TASK, TINY, 0, 50, attempts=4).shares == 4.0

@@ -53,6 +53,8 @@ class Run:
             raise ValueError(
                 f"restart_tail must be a whole number of steps inside the {self.steps}-step episode, got {tail!r}"
             )
+        if tail and self.attempts == 1 and not self.attempt:
+            raise ValueError(f"restart_tail={tail} branches later attempts, and this run allows none (attempts 1)")
 
     @property
     def shares(self) -> float:
