@@ -116,6 +116,13 @@ def test_a_method_with_branch_restarts_shares_the_first_attempts_file():
     assert branched.attempt_runs()[0] == single
     assert branched.attempt_runs()[1].path("out").name == f"{TASK}_icem@0.5M_seed3_from40_attempt1.npz"
     assert line_label("icem+attempts=6+restart_tail=10") == "icem, restarts of the last 10 steps"
+    # per 50 steps, a 75-step task's first attempt is its run without restarts, as whole restarts' are
+    [(long_single, _, _)] = frontier_runs(["HandManipulatePenFullPaper-v0"], ["icem"], [0.5e6], [0], per_50_steps=True)
+    [(long, _, budget)] = frontier_runs(
+        ["HandManipulatePenFullPaper-v0"], ["icem+attempts=6+restart_tail=10"], [1e6], [0], per_50_steps=True
+    )
+    assert long.config == long_single.config and long.config.name == "icem@0.75M" and budget == 1.5e6
+    assert long.attempt_runs()[1].restart_step == 65
     assert line_label("icem+attempts=2") == "icem, restarts"
 
 

@@ -144,7 +144,9 @@ def frontier_runs(
     the budget divided by N; their files are the single attempts'. With ``per_50_steps`` a budget
     is per 50 control steps, as the goal states it: a 75-step task's episode gets 1.5 times as
     many, so every task plans with the same population per step (the preset unchanged) rather
-    than a thinner one on the longer episodes.
+    than a thinner one on the longer episodes. A branch replans as many steps on every task, so
+    there the first attempt gets what a 50-step episode's would, scaled to its length, and the
+    branches of a 75-step episode cost a smaller share of its budget.
     """
     runs = []
     for budget in budgets:
@@ -161,8 +163,15 @@ def frontier_runs(
             episode_budget = {
                 env_id: budget * steps[env_id] / GOAL_EPISODE_STEPS if per_50_steps else budget for env_id in tasks
             }
+            # per 50 steps, every task's first attempt plans as a 50-step episode's would, step for step
+            shares = {
+                env_id: dataclasses.replace(run, episode_steps=GOAL_EPISODE_STEPS).shares
+                if per_50_steps
+                else run.shares
+                for env_id, run in shape.items()
+            }
             configs = {
-                env_id: scaled_to_budget(base, episode_budget[env_id] / shape[env_id].shares, steps[env_id])
+                env_id: scaled_to_budget(base, episode_budget[env_id] / shares[env_id], steps[env_id])
                 for env_id in tasks
             }
             runs.extend(
