@@ -12,12 +12,16 @@ the actions the first attempt executed, uncoupled into the planner's means (:fun
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dexterity.data.demonstration import Demonstration, DemonstrationError
 from dexterity.planning.config import PlannerConfig
 from dexterity.sim.state import Snapshot
+
+if TYPE_CHECKING:
+    from dexterity.planning.planner import Planner
 
 BRANCH_KEYS = ("attempt", "restart_step")
 """The configuration record's keys that tell a branch from the attempt it branches off."""
@@ -62,7 +66,7 @@ def branch_record(fresh: Demonstration, first: Demonstration, step: int) -> Demo
     return dataclasses.replace(fresh, versions=first.versions, **taken)
 
 
-def start_branch(env, planner, first: Demonstration, step: int) -> None:
+def start_branch(env, planner: Planner, first: Demonstration, step: int) -> None:
     """Put ``env`` in the state ``first`` left after step ``step - 1`` and warm-start ``planner`` from
     its executed actions, keeping the planner's own random stream (the branch's)."""
     env.set_state(Snapshot(first.states[step - 1], first.goal, step))
