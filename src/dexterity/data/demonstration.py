@@ -114,6 +114,12 @@ class Demonstration:
         """Success at the last step, the paper's criterion."""
         return bool(self.success) and self.success[-1] == 1.0
 
+    def starts_like(self, other: Demonstration) -> bool:
+        """Whether both start from the same reset and goal. Another MuJoCo release settles the same
+        reset a few 1e-12 apart; another seed's or task's differs by far more than 1e-9."""
+        same_state = np.allclose(self.initial_state, other.initial_state, rtol=0, atol=1e-9)
+        return same_state and np.array_equal(self.goal, other.goal)
+
     def record(self, action, state, reward, success, best_scores, seconds, sim_steps) -> None:
         self.actions.append(np.asarray(action, dtype=np.float64))
         self.states.append(np.asarray(state, dtype=np.float64))

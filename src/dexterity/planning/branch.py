@@ -49,9 +49,7 @@ def branch_record(fresh: Demonstration, first: Demonstration, step: int) -> Demo
     and have planned past ``step``; anything else would splice two episodes into one file.
     """
     problems = [name for name in ("env_id", "seed") if getattr(first, name) != getattr(fresh, name)]
-    if not np.allclose(first.initial_state, fresh.initial_state, rtol=0, atol=1e-9) or not np.array_equal(
-        first.goal, fresh.goal
-    ):
+    if not first.starts_like(fresh):
         problems.append("reset")
     if _without_branch(first.config) != _without_branch(fresh.config):
         problems.append("planner configuration")

@@ -212,10 +212,7 @@ def resume_run(path: Path, fresh: Demonstration, planner: Planner) -> Demonstrat
             )
     if stored.config != fresh.config:
         raise DemonstrationError(f"{path}: checkpoint was made with another planner configuration")
-    # another MuJoCo release settles the same reset a few 1e-12 apart; another seed's or task's differs
-    # by far more than 1e-9
-    same_start = np.allclose(stored.initial_state, fresh.initial_state, rtol=0, atol=1e-9)
-    if not same_start or not np.array_equal(stored.goal, fresh.goal):
+    if not stored.starts_like(fresh):
         raise DemonstrationError(f"{path}: checkpoint starts from another state than this seed's reset")
     if stored.steps and stored.checkpoint:
         meta = json.loads(str(stored.checkpoint["checkpoint_planner"]))
