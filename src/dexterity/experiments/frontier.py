@@ -380,21 +380,24 @@ one not turned to within the success angle; every object within :data:`NEAR_GOAL
 success distance; an object that had arrived and is farther than that again; never arrived."""
 
 
-def _achieved_and_desired(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
-    """Every step's object poses and the goal's, flat ``(steps, 7 objects)`` each."""
+def _achieved_and_desired(demo: Demonstration, with_reset: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Every step's object poses and the goal's, flat ``(steps, 7 objects)`` each (``with_reset``:
+    the reset's state first, one row more)."""
     from dexterity.sim.state import state_slices
 
     task = _task(demo.env_id)
-    qpos = np.asarray(demo.states)[:, state_slices(task.model)["qpos"]]
+    states = [demo.initial_state, *demo.states] if with_reset else demo.states
+    qpos = np.asarray(states)[:, state_slices(task.model)["qpos"]]
     return task.achieved_goal(qpos), np.broadcast_to(demo.goal, (len(qpos), len(demo.goal)))
 
 
-def pose_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
+def pose_errors(demo: Demonstration, with_reset: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Each step's distance (metres) and rotation (radians) of every object from its goal,
-    ``(steps, objects)`` each, by the environments' own success measure."""
+    ``(steps, objects)`` each, by the environments' own success measure (``with_reset``: the
+    reset's state first, ``(steps + 1, objects)``)."""
     from dexterity.envs.rewards import pose_distances
 
-    return pose_distances(*_achieved_and_desired(demo))
+    return pose_distances(*_achieved_and_desired(demo, with_reset))
 
 
 def axis_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
