@@ -23,6 +23,12 @@ prints one episode step by step instead: how far its object is from the goal and
 the reward, and what the plan at that step expected (the best score over its horizon after the
 first and the last iteration), how many iterations it ran and what it simulated. A plan whose
 best score falls step after step while the object is still held foresaw losing it.
+
+    .venv/bin/python scripts/phase_timing.py --plot results/frontier/phase-profiles.png \\
+        ../shared/data/scdm/prerun/EggHandOver-v0 'results/frontier/EggHandOver-v0_icem@0.5M_seed?.npz'
+
+also draws every group's distance and rotation from the goal step by step (median and quartiles,
+a row per task): whether the object is turned while it is passed or only in the hand afterwards.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ import numpy as np
 from dexterity.data.convert import read_any_demonstration
 from dexterity.data.demonstration import expand_paths
 from dexterity.experiments.frontier import OUTCOMES, axis_errors, outcome_counts, phase_costs, pose_errors
+from dexterity.experiments.profiles import plot_pose_profiles
 
 
 def _quartiles(values: list[float], digits: int = 0) -> str:
@@ -94,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("groups", nargs="+", help="folders, files or quoted globs, one group each")
     parser.add_argument("--steps", action="store_true", help="trace each given episode step by step")
+    parser.add_argument("--plot", metavar="PNG", help="also draw each group's distance and rotation per step")
     args = parser.parse_args(argv)
     if args.steps:
         for path in args.groups:
@@ -104,11 +112,13 @@ def main(argv: list[str] | None = None) -> int:
         "  rad at arrival  ever within 0.1 rad  steps within 1 cm  sim steps % transfer/precision/holding"
         f"  ends {'/'.join(OUTCOMES)}  turning ends: twist/tilt rad"
     )
+    read = []
     for group in args.groups:
         # a glob over a folder of running runs also matches their ``.npz.lock`` files: episodes only
         matched = sorted(path for path in glob.glob(group) if path.endswith((".npz", ".pkl")))
-        paths = expand_paths(matched or [group], (".npz", ".pkl"))
-        phases = [phase_costs(read_any_demonstration(p)) for p in paths]
+        demos = [read_any_demonstration(p) for p in expand_paths(matched or [group], (".npz", ".pkl"))]
+        read.append(demos)
+        phases = [phase_costs(demo) for demo in demos]
         arrived = [p["arrived_at_step"] for p in phases if p["arrived_at_step"] is not None]
         solved = [p["first_success_at_step"] for p in phases if p["first_success_at_step"] is not None]
         between = [
@@ -127,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
             f"  {turned_later:>5d} of {len(arrived)}  {_quartiles(in_position):>15s}  {shares:>15s}  {ends:>10s}"
             f"  {_twist_and_tilt(phases):>12s}"
         )
+    if args.plot:
+        print(f"figure -> {plot_pose_profiles(read, args.plot)}")
     return 0
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from dexterity.experiments.frontier import (
@@ -403,3 +404,47 @@ def test_a_folder_is_summarised_afresh_from_its_files_naming_what_it_leaves_out(
     }
     rows = json.loads((tmp_path / "summary.json").read_text())["rows"]
     assert [(r["method"], r["seeds"]) for r in rows] == [("quick", [0]), ("icem+log_reward_weight=0.1", [0, 1])]
+
+
+def test_pose_profiles_of_published_eggs_follow_from_their_stored_states(scdm_data):
+    """Against the data README's formula on the stored qpos (the egg's free joint is qpos 48:55),
+    from the reset's state on; the stored reward of step t is then exp(-(20 d + r)) of state t + 1."""
+    from dexterity.data.convert import convert_scdm
+    from dexterity.experiments.profiles import pose_profiles, profile_label
+
+    folder = scdm_data / "prerun" / "EggHandOver-v0"
+    demos = [convert_scdm(folder / f"{name}.npz") for name in ("success_3", "success_21", "failure_1")]
+    distance, rotation, skipped = pose_profiles(demos)
+    assert skipped == 1 and distance.shape == (2, 51)  # success_21 has 75 steps (data README)
+    record = np.load(folder / "success_3.npz")
+    quat = record["qpos"][:, 51:55] / np.linalg.norm(record["qpos"][:, 51:55], axis=1, keepdims=True)
+    goal = record["goal"]
+    relative_w = quat @ (goal[3:] / np.linalg.norm(goal[3:]))  # the w of q * conj(q_goal)
+    assert distance[0] == pytest.approx(np.linalg.norm(record["qpos"][:, 48:51] - goal[:3], axis=1), abs=1e-12)
+    assert rotation[0] == pytest.approx(2 * np.arccos(np.clip(relative_w, -1, 1)), abs=1e-9)
+    assert np.exp(-(20 * distance[0, 1:] + rotation[0, 1:])) == pytest.approx(record["rewards"], abs=1e-9)
+    assert profile_label(demos) == "authors (published)"
+
+
+def test_pose_profiles_refuse_no_episodes_and_mixed_tasks(scdm_data):
+    from dexterity.data.convert import convert_scdm
+    from dexterity.experiments.profiles import pose_profiles
+
+    with pytest.raises(ValueError, match="no episodes"):
+        pose_profiles([])
+    egg = convert_scdm(scdm_data / "prerun" / "EggHandOver-v0" / "success_1.npz")
+    pen = convert_scdm(scdm_data / "prerun" / "HandManipulatePenFull-v0" / "success_1.npz")
+    with pytest.raises(ValueError, match="one task's episodes"):
+        pose_profiles([egg, pen])
+
+
+def test_phase_timing_plot_draws_the_groups(scdm_data, tmp_path, capsys, load_script):
+    from pathlib import Path
+
+    script = load_script("phase_timing")
+    ours = Path(__file__).resolve().parents[1] / "results/topdm-quick-egg/EggHandOver-v0_quick_seed0.npz"
+    figure = tmp_path / "profiles.png"
+    authors = scdm_data / "prerun" / "EggHandOver-v0" / "success_1.npz"
+    assert script.main(["--plot", str(figure), str(authors), str(ours)]) == 0
+    assert f"figure -> {figure}" in capsys.readouterr().out
+    assert figure.stat().st_size > 10_000
