@@ -18,7 +18,7 @@ import glob
 import sys
 
 from dexterity.cluster import map_runs
-from dexterity.experiments.tail import BASE, format_tail_pairs, pair_tails, read_tails, replan_tail
+from dexterity.experiments.tail import BASE, format_tail_ends, format_tail_pairs, pair_tails, read_tails, replan_tail
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,6 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     tails = read_tails(args.results)
     for arm in args.arms:
         print(format_tail_pairs(pair_tails(tails, arm), arm))
+    print(format_tail_ends(tails, [BASE, *args.arms]))
     return 0
 
 

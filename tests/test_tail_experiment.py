@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dexterity.experiments import tail as tail_module
-from dexterity.experiments.tail import BASE, Tail, pair_tails, plan_tail, read_tails, replan_tail
+from dexterity.experiments.tail import BASE, Tail, format_tail_ends, pair_tails, plan_tail, read_tails, replan_tail
 from dexterity.planning.config import preset
 from dexterity.planning.runner import plan_episode
 
@@ -103,6 +103,31 @@ def test_the_script_replans_each_arm_once_and_pairs_them(episode, tmp_path, caps
                  "--before-end", "2"]  # fmt: skip
     assert script.main(arguments) == 0
     assert len(list(tmp_path.glob("*.json"))) == 2  # the episode as planned, and shrunk
-    table = capsys.readouterr().out.splitlines()
-    assert table[-2].split()[:2] == ["EggHandOver-v0", "1"] and table[-1].split()[:2] == ["all", "1"]
+    table = [line.split() for line in capsys.readouterr().out.splitlines()]
+    assert ["EggHandOver-v0", "1"] in [row[:2] for row in table] and ["all", "1"] in [row[:2] for row in table]
+    assert table[-2][:3] == ["as", "planned", "1"] and table[-1][:2] == ["shrink_horizon=True", "1"]  # the ends
     assert script.main(["--results", str(tmp_path), "--arms", "x=1", "--shard", "2/2"]) == 2
+
+
+def test_a_tail_records_where_its_object_ended_as_its_last_reward_says(episode):
+    """EggHandOver's reward is exp(-(20 d_pos + d_rot)) (spec): the last step's reward is the recorded end's."""
+    from dexterity.data.demonstration import load_demonstration
+
+    tail = plan_tail(load_demonstration(episode), BASE, STEPS - 2)
+    assert tail.final_distance > 0 and tail.final_rotation > 0
+    assert tail.rewards[-1] == pytest.approx(np.exp(-(20 * tail.final_distance + tail.final_rotation)), rel=1e-9)
+
+
+def test_the_ends_table_gives_each_arms_median_rotation_and_its_objects_out_of_place():
+    def tail(arm, distance, rotation):
+        return Tail("E_x_seed0.npz", "E", 0, arm, 40, [0.0], [False], [1], 1.0, distance, rotation)
+
+    tails = [
+        tail(BASE, 0.01, 1.0),
+        tail(BASE, 0.2, 3.0),
+        tail(BASE, 0.01, 0.5),
+        tail("s", 0.01, 0.2),
+        Tail("E_x_seed1.npz", "E", 1, "s", 40, [0.0], [False], [1], 1.0),
+    ]  # fmt: skip  (the last: not recorded)
+    rows = [line.split() for line in format_tail_ends(tails, [BASE, "s"]).splitlines()[1:]]
+    assert rows[-2] == ["as", "planned", "3", "1.00", "1"] and rows[-1] == ["s", "1", "0.20", "0"]

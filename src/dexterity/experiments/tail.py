@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from dexterity.data.demonstration import Demonstration, load_demonstration
+from dexterity.envs.rewards import pose_distances
 from dexterity.evaluation import columns
 from dexterity.experiments.paired import Pairing, mcnemar_p
 from dexterity.files import atomic_write_json
@@ -50,6 +51,8 @@ class Tail:
     success: list[bool]
     sim_steps: list[int]
     seconds: float
+    final_distance: float | None = None  # the worst object's metres from its goal at the end (None: not recorded)
+    final_rotation: float | None = None  # and its radians: was the object turned, or dropped?
 
     @property
     def solved(self) -> bool:
@@ -91,12 +94,13 @@ def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Ta
         start_branch(env, planner, demo, start)
         for t in range(start, steps):
             action, stats = planner.plan(env.get_state(), t)
-            _, reward, _, _, info = env.step(action)
+            observation, reward, _, _, info = env.step(action)
             rewards.append(float(reward))
             success.append(bool(info["is_success"]))
             sim_steps.append(int(stats.simulated_steps))
     finally:
         engine.close()
+    distance, rotation = pose_distances(observation["achieved_goal"], observation["desired_goal"])
     return Tail(
         source="",
         env_id=demo.env_id,
@@ -107,6 +111,8 @@ def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Ta
         success=success,
         sim_steps=sim_steps,
         seconds=time.perf_counter() - began,
+        final_distance=float(np.max(distance)),
+        final_rotation=float(np.max(rotation)),
     )
 
 
@@ -158,6 +164,22 @@ def pair_tails(tails: Sequence[Tail], arm: str, against: str = BASE) -> list[Pai
                 )
             )
     return pairs
+
+
+def format_tail_ends(tails: Sequence[Tail], arms: Sequence[str]) -> str:
+    """How each arm's tails end, of those that recorded it: the median rotation left at the last
+    step and how many ended with the object more than :data:`~dexterity.experiments.frontier.NEAR_GOAL`
+    from its goal position (dropped, or pushed out of place)."""
+    from dexterity.experiments.frontier import NEAR_GOAL
+
+    rows = []
+    for arm in arms:
+        ended = [t for t in tails if t.arm == arm and t.final_rotation is not None]
+        if ended:
+            rotations = [t.final_rotation for t in ended]
+            far = sum(t.final_distance >= NEAR_GOAL for t in ended)
+            rows.append([arm, str(len(ended)), f"{np.median(rotations):.2f}", str(far)])
+    return columns(["arm", "episodes", "rad left at the end (median)", f"ended {NEAR_GOAL * 100:.0f}+ cm away"], rows)
 
 
 def format_tail_pairs(pairs: Sequence[Pairing], arm: str, against: str = BASE) -> str:
