@@ -131,3 +131,14 @@ def test_the_ends_table_gives_each_arms_median_rotation_and_its_objects_out_of_p
     ]  # fmt: skip  (the last: not recorded)
     rows = [line.split() for line in format_tail_ends(tails, [BASE, "s"]).splitlines()[1:]]
     assert rows[-2] == ["as", "planned", "3", "1.00", "1"] and rows[-1] == ["s", "1", "0.20", "0"]
+
+
+def test_the_search_probe_executes_the_very_sequence_its_plan_scored(episode, load_script):
+    """The plan's best score is its best rollout's sum of rewards plus its successes (the success
+    bonus, tau_scaler 1): executing the reconstructed sequence in the environment must give it back."""
+    script = load_script("search_probe")
+    for arm in (BASE, "population=30"):
+        result = script.probe(str(episode), arm, 2)
+        assert len(result.rewards) == CONFIG.horizon and result.arm == arm
+        assert sum(result.rewards) + sum(result.success) == pytest.approx(result.best_score, rel=1e-9, abs=1e-12)
+    assert result.simulated_steps == 30 * 2 * CONFIG.horizon
