@@ -26,10 +26,7 @@ import numpy as np
 
 from dexterity.coupling import couple_sequence
 from dexterity.data.demonstration import load_demonstration
-from dexterity.envs.rewards import pose_distances
-from dexterity.experiments.tail import BASE, arm_config
-from dexterity.planning.branch import start_branch
-from dexterity.planning.runner import start_run
+from dexterity.experiments.tail import BASE, arm_config, restored_run, worst_pose_errors
 
 
 @dataclass(frozen=True)
@@ -59,23 +56,19 @@ def probe(path: str, arm: str, step: int, nthread: int = 1) -> Probe:
     """Plan once at ``step`` of the episode at ``path`` with ``arm`` and execute the plan's best sequence."""
     demo = load_demonstration(path)
     config = arm_config(demo, arm)
-    env, _, engine, planner = start_run(demo.env_id, config, demo.seed, demo.steps, nthread)
-    try:
-        planner.rng = np.random.default_rng(np.random.SeedSequence(demo.seed, spawn_key=(3, step)))
-        start_branch(env, planner, demo, step)
+    stream = np.random.default_rng(np.random.SeedSequence(demo.seed, spawn_key=(3, step)))
+    with restored_run(demo, config, step, stream, nthread) as (env, planner):
         _, stats = planner.plan(env.get_state(), step)
         means = planner.previous_best[None, : config.horizon]
         actions = couple_sequence(means, np.asarray(demo.actions[step - 1])[None], np.array([True]), config.beta)[0]
         rewards, success, rotations, distances = [], [], [], []
         for action in actions:
             observation, reward, _, _, info = env.step(action)
-            distance, rotation = pose_distances(observation["achieved_goal"], observation["desired_goal"])
+            distance, rotation = worst_pose_errors(observation)
             rewards.append(float(reward))
             success.append(bool(info["is_success"]))
-            distances.append(float(np.max(distance)))
-            rotations.append(float(np.max(rotation)))
-    finally:
-        engine.close()
+            distances.append(distance)
+            rotations.append(rotation)
     return Probe(demo.env_id, demo.seed, step, arm, int(stats.simulated_steps), float(stats.best_scores[-1]),
                  rewards, success, rotations, distances)  # fmt: skip
 

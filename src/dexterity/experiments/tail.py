@@ -14,11 +14,12 @@ with each other, not with the episode as first planned.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,11 +28,13 @@ import numpy as np
 from dexterity.data.demonstration import Demonstration, load_demonstration
 from dexterity.envs.rewards import pose_distances
 from dexterity.evaluation import columns
+from dexterity.experiments.frontier import NEAR_GOAL
 from dexterity.experiments.paired import Pairing, mcnemar_p
 from dexterity.files import atomic_write_json
 from dexterity.overrides import parse_overrides
 from dexterity.planning.branch import start_branch
 from dexterity.planning.config import PlannerConfig
+from dexterity.planning.planner import Planner
 from dexterity.planning.runner import start_run
 
 BASE = "as planned"
@@ -77,6 +80,30 @@ def _tail_rng(seed: int, start: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2, start)))
 
 
+@contextlib.contextmanager
+def restored_run(
+    demo: Demonstration, config: PlannerConfig, start: int, stream: np.random.Generator, nthread: int = 1
+) -> Iterator[tuple[object, Planner]]:
+    """``(env, planner)`` of ``demo``'s seed, put in the state its step ``start - 1`` left and
+    warm-started from its executed actions (:func:`~dexterity.planning.branch.start_branch`), the
+    planner drawing from ``stream``'s state; the engine is closed on leaving."""
+    env, fresh, engine, planner = start_run(demo.env_id, config, demo.seed, demo.steps, nthread)
+    try:
+        if not np.array_equal(fresh.goal, demo.goal):
+            raise ValueError(f"{demo.env_id} seed {demo.seed} resets to another goal than the episode's")
+        planner.rng.bit_generator.state = stream.bit_generator.state
+        start_branch(env, planner, demo, start)
+        yield env, planner
+    finally:
+        engine.close()
+
+
+def worst_pose_errors(observation: dict) -> tuple[float, float]:
+    """The worst object's metres and radians from its goal in a goal environment's observation."""
+    distance, rotation = pose_distances(observation["achieved_goal"], observation["desired_goal"])
+    return float(np.max(distance)), float(np.max(rotation))
+
+
 def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Tail:
     """Steps ``start`` to the end of ``demo`` planned again by ``arm`` from the state its step ``start - 1`` left."""
     steps = int(demo.config.get("episode_steps", demo.steps))
@@ -84,23 +111,16 @@ def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Ta
         raise ValueError(f"start must lie inside a finished episode of {steps} steps, got {start} ({demo.steps} done)")
     config = arm_config(demo, arm)
     config.check_episode(steps)
-    env, fresh, engine, planner = start_run(demo.env_id, config, demo.seed, steps, nthread)
     rewards, success, sim_steps = [], [], []
-    began = time.perf_counter()
-    try:
-        if not np.array_equal(fresh.goal, demo.goal):
-            raise ValueError(f"{demo.env_id} seed {demo.seed} resets to another goal than the episode's")
-        planner.rng.bit_generator.state = _tail_rng(demo.seed, start).bit_generator.state
-        start_branch(env, planner, demo, start)
+    with restored_run(demo, config, start, _tail_rng(demo.seed, start), nthread) as (env, planner):
+        began = time.perf_counter()
         for t in range(start, steps):
             action, stats = planner.plan(env.get_state(), t)
             observation, reward, _, _, info = env.step(action)
             rewards.append(float(reward))
             success.append(bool(info["is_success"]))
             sim_steps.append(int(stats.simulated_steps))
-    finally:
-        engine.close()
-    distance, rotation = pose_distances(observation["achieved_goal"], observation["desired_goal"])
+    final_distance, final_rotation = worst_pose_errors(observation)
     return Tail(
         source="",
         env_id=demo.env_id,
@@ -111,8 +131,8 @@ def plan_tail(demo: Demonstration, arm: str, start: int, nthread: int = 1) -> Ta
         success=success,
         sim_steps=sim_steps,
         seconds=time.perf_counter() - began,
-        final_distance=float(np.max(distance)),
-        final_rotation=float(np.max(rotation)),
+        final_distance=final_distance,
+        final_rotation=final_rotation,
     )
 
 
@@ -170,8 +190,6 @@ def format_tail_ends(tails: Sequence[Tail], arms: Sequence[str]) -> str:
     """How each arm's tails end, of those that recorded it: the median rotation left at the last
     step and how many ended with the object more than :data:`~dexterity.experiments.frontier.NEAR_GOAL`
     from its goal position (dropped, or pushed out of place)."""
-    from dexterity.experiments.frontier import NEAR_GOAL
-
     rows = []
     for arm in arms:
         ended = [t for t in tails if t.arm == arm and t.final_rotation is not None]
