@@ -189,6 +189,43 @@ def test_a_pen_spin_plan_with_a_residual_is_refused_with_the_reason():
         plan_episode("PenSpin-v0", config, seed=0, episode_steps=2, progress=False, nthread=1)
 
 
+def _plans(snapshot, **settings) -> tuple[np.ndarray, list]:
+    """The first plan's action and best scores from ``snapshot`` of EggHandOver-v0, on the same stream."""
+    from dexterity.envs.registry import make_planning_env
+    from dexterity.sim.rollout import RolloutEngine
+
+    config = preset("icem", horizon=3, population=100, iterations=2, **settings)
+    env = make_planning_env("EggHandOver-v0")
+    with RolloutEngine(env.task, chunk=100, nthread=1) as engine:
+        action, stats = Planner(config, engine, 10, np.random.default_rng(0)).plan(snapshot, 0)
+    return action, stats.best_scores
+
+
+def test_the_residual_counts_while_the_egg_is_passed_and_not_once_it_is_in_the_goals_hand():
+    from dexterity.envs.registry import make_planning_env
+    from dexterity.sim.state import state_slices
+
+    env = make_planning_env("EggHandOver-v0")
+    env.reset(seed=0)
+    passed = env.get_state()  # the reset: the egg lies in the first hand, far from the goal in the second
+    qpos = passed.state[state_slices(env.model)["qpos"]]
+    egg = env.task.object_qpos[0]
+    assert np.linalg.norm(qpos[egg[:3]] - passed.goal[:3]) > 0.05
+    state = passed.state.copy()
+    # the egg 3 cm from the goal position, as it was turned: arrived by 5 cm, not by 2 cm
+    state[state_slices(env.model)["qpos"].start + egg[:3]] = passed.goal[:3] + [0.03, 0.0, 0.0]
+    arrived = Snapshot(state, passed.goal, 0)
+    for snapshot, counted in ((passed, True), (arrived, False)):
+        action, best = _plans(snapshot, residual_weight=0.5, residual_until_within=0.05)
+        same_action, same_best = _plans(snapshot, residual_weight=0.5 if counted else 0.0)
+        np.testing.assert_array_equal(action, same_action)
+        np.testing.assert_array_equal(best, same_best)
+    # within 2 cm the egg 3 cm away has not arrived: the residual still counts, and changes the scores
+    farther, _ = _plans(arrived, residual_weight=0.5, residual_until_within=0.02)
+    np.testing.assert_array_equal(farther, _plans(arrived, residual_weight=0.5)[0])
+    assert not np.array_equal(_plans(arrived, residual_weight=0.5)[1], _plans(arrived)[1])
+
+
 def test_patience_stops_a_plan_that_no_longer_improves():
     engine = ScriptedEngine()  # every sequence scores the same
     _, stats = planner(engine, iterations=10, patience=2).plan(SNAPSHOT, 0)
@@ -343,6 +380,8 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"lookahead": -1}, "lookahead must be non-negative"),
         ({"log_reward_weight": -0.1}, "log_reward_weight must be non-negative"),
         ({"residual_weight": -0.1}, "residual_weight must be non-negative"),
+        ({"residual_weight": 0.02, "residual_until_within": -0.05}, "residual_until_within must be non-negative"),
+        ({"residual_until_within": 0.05}, "needs residual_weight > 0"),
         ({"method": "mppi", "residual_weight": 0.02}, "apply to TOPDM only"),
         ({"method": "mppi", "shrink_horizon": True}, "apply to TOPDM only"),
         ({"method": "mppi", "log_reward_weight": 0.1}, "apply to TOPDM only"),
@@ -360,9 +399,9 @@ def test_impossible_option_settings_are_refused_with_the_reason(settings, messag
     [
         preset("spline", horizon=4, knots=3, population=40, iterations=2, patience=1, budget_bank=True),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, shrink_horizon=True),
-        preset("icem", horizon=3, population=100, iterations=2, residual_weight=0.02),
+        preset("icem", horizon=3, population=100, iterations=2, residual_weight=0.02, residual_until_within=0.05),
     ],
-    ids=["spline", "icem+log+shrink", "icem+residual"],
+    ids=["spline", "icem+log+shrink", "icem+residual-until-arrival"],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):
     reference = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=1)

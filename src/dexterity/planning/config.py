@@ -103,6 +103,14 @@ class PlannerConfig:
     much as 0.1 rad, as the success test does, where the catches' reward ``exp(-0.2 (50 d_pos +
     d_rot))`` weighs 1 cm as much as 0.5 rad (the hand-overs' as 0.2), so a plan that holds a caught
     egg in place but turned 1.5 rad scores nearly as well as one that turns it. Needs goal poses."""
+    residual_until_within: float = 0.0
+    """Metres. Above 0, the residual counts only in plans made while some object is at least this far
+    from its goal position (the transfer: passed or thrown, not yet in the goal's hand); once every
+    object is within it, plans score as with ``residual_weight`` 0. The authors' eggs arrive in the
+    second hand turned 0.18 rad and ours 0.58, and a residual over the whole episode turned the thrown
+    egg and the pen more before they arrived but then dropped the caught egg: this asks for the
+    turn while the object is passed and leaves holding it to the reward. Stateless: each plan reads
+    its own start, so a dropped object brings the residual back."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
@@ -174,9 +182,11 @@ class PlannerConfig:
             problems.append(f"horizon_noise_growth must be non-negative, got {self.horizon_noise_growth}")
         if not 0.0 <= self.explore_frac <= 1.0:
             problems.append(f"explore_frac must lie in [0, 1], got {self.explore_frac}")
-        for name in ("log_reward_weight", "residual_weight"):
+        for name in ("log_reward_weight", "residual_weight", "residual_until_within"):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be non-negative, got {getattr(self, name)}")
+        if self.residual_until_within and not self.residual_weight:
+            problems.append("residual_until_within limits the residual to the transfer: it needs residual_weight > 0")
         if self.patience < 0 or self.keep_elites < 0 or self.lookahead < 0:
             problems.append("patience, keep_elites and lookahead must be non-negative")
         if self.budget_bank and self.patience == 0:
@@ -275,6 +285,7 @@ SAMPLE_EFFICIENCY = (
     "shrink_horizon",
     "log_reward_weight",
     "residual_weight",
+    "residual_until_within",
     "patience",
     "stop_when_held",
     "budget_bank",

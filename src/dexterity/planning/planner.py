@@ -13,10 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from dexterity.coupling import couple_sequence
+from dexterity.envs.rewards import pose_distances
 from dexterity.planning.config import PlannerConfig
 from dexterity.planning.sampling import coloured_noise, interpolation_matrix, shift_matrix
 from dexterity.sim.rollout import RolloutEngine
-from dexterity.sim.state import Snapshot
+from dexterity.sim.state import Snapshot, state_slices
 
 DROPPED_REWARD = np.finfo(np.float64).tiny
 """What ``log_rewards`` takes a dropped object's reward of 0 to be: its log, -708, puts a dropping
@@ -121,6 +122,10 @@ class Planner:
         self.previous_action = np.zeros(self.nu)  # the action executed last
         self.has_previous_action = False  # false until this episode has executed one
         self.bank = 0  # iterations saved by earlier plans (budget_bank)
+        if config.residual_until_within:
+            self._qpos = state_slices(engine.task.model)["qpos"]
+            self._arrived_config = config.with_overrides(residual_weight=0.0, residual_until_within=0.0)
+        self._scoring = config  # what the current plan's rollouts are scored by
 
     # ---------------------------------------------------------------- checkpointing
     def state_dict(self) -> dict:
@@ -149,6 +154,7 @@ class Planner:
         self._rollout_seconds = 0.0
         self._simulated = 0
         iterations = self.config.iterations_at(t, self.episode_steps)
+        self._scoring = self._scoring_config(snapshot)
         if self.config.method == "topdm":
             action, best_z, best_scores = self._topdm(
                 snapshot, iterations, *self.config.rollout_steps(t, self.episode_steps)
@@ -167,6 +173,15 @@ class Planner:
         )
         return action, stats
 
+    def _scoring_config(self, snapshot: Snapshot) -> PlannerConfig:
+        """The configuration a plan from ``snapshot`` scores by: without the residual once every object
+        is within ``residual_until_within`` of its goal position (``PlannerConfig.residual_until_within``)."""
+        within = self.config.residual_until_within
+        if not within:
+            return self.config
+        distance, _ = pose_distances(self.engine.task.achieved_goal(snapshot.state[self._qpos]), snapshot.goal)
+        return self.config if np.any(distance >= within) else self._arrived_config
+
     def _evaluate(
         self,
         snapshot: Snapshot,
@@ -180,11 +195,11 @@ class Planner:
         means = z if self._expand is None else np.clip(np.einsum("hk,nku->nhu", self._expand, z), -1.0, 1.0)
         actions = couple(means[:, :steps], previous, has_previous, self.config.beta)
         start = time.perf_counter()
-        result = self.engine.rollout(snapshot, actions, residuals=bool(self.config.residual_weight))
+        result = self.engine.rollout(snapshot, actions, residuals=bool(self._scoring.residual_weight))
         self._rollout_seconds += time.perf_counter() - start
         self._simulated += actions.shape[0] * actions.shape[1]
         row_scores = scores(
-            result.rewards, result.success, result.diverged, self.config, result.terminated, result.residuals
+            result.rewards, result.success, result.diverged, self._scoring, result.terminated, result.residuals
         )
         return actions, row_scores, result.success
 
