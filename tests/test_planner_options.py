@@ -208,12 +208,11 @@ def test_the_residual_counts_while_the_egg_is_passed_and_not_once_it_is_in_the_g
     env = make_planning_env("EggHandOver-v0")
     env.reset(seed=0)
     passed = env.get_state()  # the reset: the egg lies in the first hand, far from the goal in the second
-    qpos = passed.state[state_slices(env.model)["qpos"]]
-    egg = env.task.object_qpos[0]
-    assert np.linalg.norm(qpos[egg[:3]] - passed.goal[:3]) > 0.05
+    egg_position = state_slices(env.model)["qpos"].start + env.task.object_qpos[0][:3]  # in the state vector
+    assert np.linalg.norm(passed.state[egg_position] - passed.goal[:3]) > 0.05
     state = passed.state.copy()
     # the egg 3 cm from the goal position, as it was turned: arrived by 5 cm, not by 2 cm
-    state[state_slices(env.model)["qpos"].start + egg[:3]] = passed.goal[:3] + [0.03, 0.0, 0.0]
+    state[egg_position] = passed.goal[:3] + [0.03, 0.0, 0.0]
     arrived = Snapshot(state, passed.goal, 0)
     for snapshot, counted in ((passed, True), (arrived, False)):
         action, best = _plans(snapshot, residual_weight=0.5, residual_until_within=0.05)
