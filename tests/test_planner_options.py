@@ -194,7 +194,7 @@ def _plans(snapshot, **settings) -> tuple[np.ndarray, list]:
     from dexterity.envs.registry import make_planning_env
     from dexterity.sim.rollout import RolloutEngine
 
-    config = preset("icem", horizon=3, population=100, iterations=2, **settings)
+    config = preset("icem", **{"horizon": 3, "population": 100, "iterations": 2, **settings})
     env = make_planning_env("EggHandOver-v0")
     with RolloutEngine(env.task, chunk=100, nthread=1) as engine:
         action, stats = Planner(config, engine, 10, np.random.default_rng(0)).plan(snapshot, 0)
@@ -223,6 +223,69 @@ def test_the_residual_counts_while_the_egg_is_passed_and_not_once_it_is_in_the_g
     farther, _ = _plans(arrived, residual_weight=0.5, residual_until_within=0.02)
     np.testing.assert_array_equal(farther, _plans(arrived, residual_weight=0.5)[0])
     assert not np.array_equal(_plans(arrived, residual_weight=0.5)[1], _plans(arrived)[1])
+
+
+def _passed_and_arrived() -> tuple[Snapshot, Snapshot]:
+    """EggHandOver-v0's reset (the egg passed: far from its goal) and the same state with the egg
+    moved 3 cm from its goal position (arrived, by 5 cm)."""
+    from dexterity.envs.registry import make_planning_env
+    from dexterity.sim.state import state_slices
+
+    env = make_planning_env("EggHandOver-v0")
+    env.reset(seed=0)
+    passed = env.get_state()
+    egg_position = state_slices(env.model)["qpos"].start + env.task.object_qpos[0][:3]  # in the state vector
+    state = passed.state.copy()
+    state[egg_position] = passed.goal[:3] + [0.03, 0.0, 0.0]
+    return passed, Snapshot(state, passed.goal, 0)
+
+
+TRANSFER = {"residual_weight": 0.5, "residual_until_within": 0.05, "transfer_horizon": 5}
+
+
+def test_the_transfer_is_planned_over_its_own_horizon_and_the_arrival_over_the_shorter_one():
+    passed, arrived = _passed_and_arrived()
+    for snapshot, same in ((passed, {"horizon": 5, "residual_weight": 0.5}), (arrived, {})):
+        action, best = _plans(snapshot, **TRANSFER)
+        same_action, same_best = _plans(snapshot, **same)
+        np.testing.assert_array_equal(action, same_action)
+        np.testing.assert_array_equal(best, same_best)
+
+
+def test_warm_starts_are_cut_or_padded_when_the_plans_horizon_changes():
+    from dexterity.envs.registry import make_planning_env
+    from dexterity.sim.rollout import RolloutEngine
+
+    passed, arrived = _passed_and_arrived()
+    config = preset("icem", horizon=3, population=100, iterations=2, **TRANSFER)
+    env = make_planning_env("EggHandOver-v0")
+    with RolloutEngine(env.task, chunk=100, nthread=1) as engine:
+        p = Planner(config, engine, 10, np.random.default_rng(0))
+        assert p.knot_counts == (3, 5)
+        for first, then, steps in ((passed, arrived, 3), (arrived, passed, 5)):
+            p.plan(first, 0)
+            assert p.previous_elites.shape == (5, 8 - steps, env.task.model.nu)  # the other phase's horizon
+            p._use_horizon(p._scoring_config(then))
+            kept = p._initial_populations()[0][0][:5]  # the next plan's kept elites, unperturbed
+            reached = min(7 - steps, steps)  # a 5-step plan fills a 3-step one; a 3-step one 2 of 5 steps
+            np.testing.assert_array_equal(kept[:, :reached], p.previous_elites[:, 1 : reached + 1])
+            assert kept.shape[1] == steps and not np.any(np.all(kept[:, reached:] == 0.0, axis=-1))
+    with pytest.raises(ValueError, match="transfer_horizon 5 is longer than the episode"):
+        Planner(config, engine, 4, np.random.default_rng(0))
+
+
+def test_a_run_checkpointed_during_the_transfer_resumes_to_the_uninterrupted_demonstration(tmp_path, ctrl_c_at_step):
+    config = preset("icem", horizon=2, population=100, iterations=2, **{**TRANSFER, "transfer_horizon": 3})
+    run = {"episode_steps": 4, "progress": False, "nthread": 1}
+    uninterrupted = plan_episode("EggHandOver-v0", config, seed=1, **run)
+    checkpoint = tmp_path / "run.npz"
+    with ctrl_c_at_step(2):
+        plan_episode("EggHandOver-v0", config, seed=1, checkpoint=checkpoint, **run)
+    resumed = plan_episode("EggHandOver-v0", config, seed=1, checkpoint=checkpoint, **run)
+    for field in ("actions", "states", "rewards", "plan_sim_steps"):
+        np.testing.assert_array_equal(getattr(resumed, field), getattr(uninterrupted, field), err_msg=field)
+    for resumed_scores, scores_then in zip(resumed.plan_best_scores, uninterrupted.plan_best_scores, strict=True):
+        np.testing.assert_array_equal(resumed_scores, scores_then)  # plans stop early: one list a step
 
 
 def test_patience_stops_a_plan_that_no_longer_improves():
@@ -381,6 +444,9 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"residual_weight": -0.1}, "residual_weight must be non-negative"),
         ({"residual_weight": 0.02, "residual_until_within": -0.05}, "residual_until_within must be non-negative"),
         ({"residual_until_within": 0.05}, "needs residual_weight > 0"),
+        ({"transfer_horizon": -1}, "transfer_horizon must be non-negative"),
+        ({"transfer_horizon": 20, "residual_weight": 0.02}, "needs it above 0"),
+        ({"transfer_horizon": 20, "knots": 4, **{"residual_weight": 0.02, "residual_until_within": 0.05}}, "knots 0"),
         ({"method": "mppi", "residual_weight": 0.02}, "apply to TOPDM only"),
         ({"method": "mppi", "shrink_horizon": True}, "apply to TOPDM only"),
         ({"method": "mppi", "log_reward_weight": 0.1}, "apply to TOPDM only"),
@@ -399,8 +465,9 @@ def test_impossible_option_settings_are_refused_with_the_reason(settings, messag
         preset("spline", horizon=4, knots=3, population=40, iterations=2, patience=1, budget_bank=True),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, shrink_horizon=True),
         preset("icem", horizon=3, population=100, iterations=2, residual_weight=0.02, residual_until_within=0.05),
+        preset("icem", horizon=3, population=100, iterations=2, **{**TRANSFER, "transfer_horizon": 4}),
     ],
-    ids=["spline", "icem+log+shrink", "icem+residual-until-arrival"],
+    ids=["spline", "icem+log+shrink", "icem+residual-until-arrival", "icem+transfer-horizon"],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):
     reference = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=1)

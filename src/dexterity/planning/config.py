@@ -111,6 +111,15 @@ class PlannerConfig:
     egg and the pen more before they arrived but then dropped the caught egg: this asks for the
     turn while the object is passed and leaves holding it to the reward. Stateless: each plan reads
     its own start, so a dropped object brings the residual back."""
+    transfer_horizon: int = 0
+    """Above 0, the plans of the transfer, as ``residual_until_within`` marks it (some object at least
+    that far from its goal position), look this many steps ahead instead of ``horizon``; once every
+    object is within it, plans look ``horizon`` ahead again. A 20-step plan sees a whole pass or
+    throw where a 10-step one sees half of it, and the authors' 20-step plans pass the egg by step
+    20 where the residual's 10-step plans pass it at 22 (quartiles 18-35) or never; the in-hand turn
+    after arrival keeps the shorter, cheaper plans. Warm starts are cut or padded with fresh steps
+    when the phase changes. One knot per step only (``knots`` 0). The nominal budget counts
+    ``horizon``: the transfer's longer rollouts are recorded as simulated, not budgeted."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
@@ -187,6 +196,12 @@ class PlannerConfig:
                 problems.append(f"{name} must be non-negative, got {getattr(self, name)}")
         if self.residual_until_within and not self.residual_weight:
             problems.append("residual_until_within limits the residual to the transfer: it needs residual_weight > 0")
+        if self.transfer_horizon < 0:
+            problems.append(f"transfer_horizon must be non-negative, got {self.transfer_horizon}")
+        elif self.transfer_horizon and not self.residual_until_within:
+            problems.append("transfer_horizon plans the transfer that residual_until_within marks: it needs it above 0")
+        elif self.transfer_horizon and self.knots:
+            problems.append("transfer_horizon needs one knot per step (knots 0): knots are fixed to one horizon")
         if self.patience < 0 or self.keep_elites < 0 or self.lookahead < 0:
             problems.append("patience, keep_elites and lookahead must be non-negative")
         if self.budget_bank and self.patience == 0:
@@ -224,9 +239,12 @@ class PlannerConfig:
         return dataclasses.replace(self, **overrides)
 
     def check_episode(self, episode_steps: int) -> None:
-        if self.horizon + self.lookahead > episode_steps:
-            looked = f" and lookahead {self.lookahead}" if self.lookahead else ""
-            raise ValueError(f"horizon {self.horizon}{looked} is longer than the episode ({episode_steps} steps)")
+        for name in ("horizon", "transfer_horizon"):
+            if getattr(self, name) + self.lookahead > episode_steps:
+                looked = f" and lookahead {self.lookahead}" if self.lookahead else ""
+                raise ValueError(
+                    f"{name} {getattr(self, name)}{looked} is longer than the episode ({episode_steps} steps)"
+                )
 
     def looked_ahead(self, rows: int, elites: int) -> int:
         """Rows of a population of ``rows`` with ``elites`` elites rolled out again past the horizon."""
@@ -286,6 +304,7 @@ SAMPLE_EFFICIENCY = (
     "log_reward_weight",
     "residual_weight",
     "residual_until_within",
+    "transfer_horizon",
     "patience",
     "stop_when_held",
     "budget_bank",

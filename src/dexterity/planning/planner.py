@@ -111,12 +111,8 @@ class Planner:
         self.episode_steps = episode_steps
         self.rng = rng
         self.nu = engine.task.model.nu
-        self.length = config.horizon + config.lookahead  # steps a sequence holds: the horizon and its lookahead
-        self.knots = config.knots or self.length
-        kind = config.interpolation if config.knots else "zero"  # one knot per step: a plain shift
-        self._expand = interpolation_matrix(self.knots, self.length, kind) if config.knots else None
-        self._shift, self._beyond = shift_matrix(self.knots, self.length, kind)
-        self._horizon_scale = 1.0 + config.horizon_noise_growth * np.linspace(0.0, 1.0, self.knots)[:, None]
+        self.length = 0  # steps a sequence holds: the horizon and its lookahead (set per plan's horizon)
+        self._use_horizon(config)
         self.previous_best: np.ndarray | None = None  # (knots, nu) decision variables of the last plan's best
         self.previous_elites: np.ndarray | None = None  # (keep_elites, knots, nu) of the last plan's final population
         self.previous_action = np.zeros(self.nu)  # the action executed last
@@ -124,8 +120,30 @@ class Planner:
         self.bank = 0  # iterations saved by earlier plans (budget_bank)
         if config.residual_until_within:
             self._qpos = state_slices(engine.task.model)["qpos"]
-            self._arrived_config = config.with_overrides(residual_weight=0.0, residual_until_within=0.0)
-        self._scoring = config  # what the current plan's rollouts are scored by
+            self._arrived_config = config.with_overrides(
+                residual_weight=0.0, residual_until_within=0.0, transfer_horizon=0
+            )
+            self._transfer_config = (
+                config.with_overrides(horizon=config.transfer_horizon) if config.transfer_horizon else config
+            )
+        self._scoring = config  # what the current plan's rollouts are scored by, over its horizon
+
+    @property
+    def knot_counts(self) -> tuple[int, ...]:
+        """The knots a plan of this planner can hold: one count, or the transfer's and the arrival's."""
+        lengths = {self.config.horizon, self.config.transfer_horizon or self.config.horizon}
+        return tuple(sorted(self.config.knots or length + self.config.lookahead for length in lengths))
+
+    def _use_horizon(self, config: PlannerConfig) -> None:
+        """Knots, shift and noise growth of plans over ``config``'s horizon (``transfer_horizon`` changes it)."""
+        if config.horizon + config.lookahead == self.length:
+            return
+        self.length = config.horizon + config.lookahead
+        self.knots = config.knots or self.length
+        kind = config.interpolation if config.knots else "zero"  # one knot per step: a plain shift
+        self._expand = interpolation_matrix(self.knots, self.length, kind) if config.knots else None
+        self._shift, self._beyond = shift_matrix(self.knots, self.length, kind)
+        self._horizon_scale = 1.0 + config.horizon_noise_growth * np.linspace(0.0, 1.0, self.knots)[:, None]
 
     # ---------------------------------------------------------------- checkpointing
     def state_dict(self) -> dict:
@@ -155,9 +173,10 @@ class Planner:
         self._simulated = 0
         iterations = self.config.iterations_at(t, self.episode_steps)
         self._scoring = self._scoring_config(snapshot)
+        self._use_horizon(self._scoring)
         if self.config.method == "topdm":
             action, best_z, best_scores = self._topdm(
-                snapshot, iterations, *self.config.rollout_steps(t, self.episode_steps)
+                snapshot, iterations, *self._scoring.rollout_steps(t, self.episode_steps)
             )
         else:
             action, best_z, best_scores = self._mppi(snapshot, iterations)
@@ -174,13 +193,14 @@ class Planner:
         return action, stats
 
     def _scoring_config(self, snapshot: Snapshot) -> PlannerConfig:
-        """The configuration a plan from ``snapshot`` scores by: without the residual once every object
-        is within ``residual_until_within`` of its goal position (``PlannerConfig.residual_until_within``)."""
+        """The configuration a plan from ``snapshot`` scores by, over its horizon: without the residual,
+        and over ``horizon``, once every object is within ``residual_until_within`` of its goal position;
+        before that, over ``transfer_horizon`` if set (``PlannerConfig.residual_until_within``)."""
         within = self.config.residual_until_within
         if not within:
             return self.config
         distance, _ = pose_distances(self.engine.task.achieved_goal(snapshot.state[self._qpos]), snapshot.goal)
-        return self.config if np.any(distance >= within) else self._arrived_config
+        return self._transfer_config if np.any(distance >= within) else self._arrived_config
 
     def _evaluate(
         self,
@@ -264,13 +284,25 @@ class Planner:
         """
         keep = self.config.keep_elites and self.previous_elites is not None
         parents = self.previous_elites if keep else self.previous_best[None]
-        shifted = np.einsum("jk,pku->pju", self._shift, parents)[:, ~self._beyond]
+        shifted, known = self._shifted(parents)
         rows = np.resize(np.arange(len(parents)), len(fresh))
         out = fresh.copy()
         start = len(parents) if keep else 0
-        out[:, ~self._beyond] = shifted[rows]
-        out[start:, ~self._beyond] = self._perturb(out[start:, ~self._beyond], 0, ~self._beyond)
+        out[:, known] = shifted[rows]
+        out[start:, known] = self._perturb(out[start:, known], 0, known)
         return out
+
+    def _shifted(self, parents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``parents (P, knots', nu)`` moved one step later onto this plan's knots: the values of the
+        knots they reach, ``(P, reached, nu)``, and which knots those are (the rest stay fresh).
+
+        Plans of another horizon (the transfer's and the arrival's, one knot per step) are cut to this
+        plan's steps, or reach only as far as they planned.
+        """
+        if parents.shape[1] == self.knots:
+            return np.einsum("jk,pku->pju", self._shift, parents)[:, ~self._beyond], ~self._beyond
+        reached = min(parents.shape[1] - 1, self.knots)
+        return parents[:, 1 : reached + 1], np.arange(self.knots) < reached
 
     def _topdm(self, snapshot: Snapshot, iterations: int, steps: int, long: int):
         """One control step's search, rolling out ``steps`` steps, ``long`` for the rows looked ahead."""

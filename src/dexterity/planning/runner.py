@@ -219,9 +219,10 @@ def resume_run(path: Path, fresh: Demonstration, planner: Planner) -> Demonstrat
         best = stored.checkpoint["checkpoint_previous_best"] if meta["has_best"] else None
         elites = stored.checkpoint.get("checkpoint_previous_elites")
         for key, plans in (("checkpoint_previous_best", best), ("checkpoint_previous_elites", elites)):
-            if plans is not None and plans.shape[-2] != planner.knots:
+            if plans is not None and plans.shape[-2] not in planner.knot_counts:
+                counts = " or ".join(map(str, planner.knot_counts))
                 raise DemonstrationError(
-                    f"{path}: {key} holds plans of {plans.shape[-2]} knots, this planner's have {planner.knots};"
+                    f"{path}: {key} holds plans of {plans.shape[-2]} knots, this planner's have {counts};"
                     f" {MUST_RESTART}"
                 )
         planner.load_state_dict(
