@@ -30,6 +30,8 @@ PRESETS = (
     "icem",
     "spline",
     "icem+horizon=20",  # the 2M candidate of the frontier
+    # the phase test each plan makes (from the reset: the transfer, planned over 20 steps)
+    "icem+residual_until_within=0.05+residual_weight=0.02+transfer_horizon=20",
     # every sample-efficiency option on at once
     "spline+population_decay=1.3+noise_decay=0.8+horizon_noise_growth=1.0+explore_frac=0.1+patience=2+budget_bank=True"
     "+elite_noise_floor=0.1+lookahead=10+log_reward_weight=0.1+residual_weight=0.02+shrink_horizon=True",
