@@ -116,10 +116,11 @@ class PlannerConfig:
     that far from its goal position), look this many steps ahead instead of ``horizon``; once every
     object is within it, plans look ``horizon`` ahead again. A 20-step plan sees a whole pass or
     throw where a 10-step one sees half of it, and the authors' 20-step plans pass the egg by step
-    20 where the residual's 10-step plans pass it at 22 (quartiles 18-35) or never; the in-hand turn
-    after arrival keeps the shorter, cheaper plans. Warm starts are cut or padded with fresh steps
-    when the phase changes. One knot per step only (``knots`` 0). The nominal budget counts
-    ``horizon``: the transfer's longer rollouts are recorded as simulated, not budgeted."""
+    20 where the residual's 10-step plans pass it at 22 (quartiles 18-35) or never. Shorter than
+    ``horizon`` it does the converse: a quick 10-step transfer, and the long plans kept for the
+    turn in the hand, which only 20-step plans have done here. Warm starts are cut or padded with
+    fresh steps when the phase changes. One knot per step only (``knots`` 0). The nominal budget
+    counts ``horizon``: the transfer's rollouts, longer or shorter, are recorded as simulated."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
