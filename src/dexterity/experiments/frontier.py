@@ -664,7 +664,7 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
                 ax.fill_between([low, most], bottom, top, color="0.5", alpha=0.15, lw=0,
                                 label="goal (<= 2M steps / 50)" if ax is success_ax else None)  # fmt: skip
                 ax.set_xlim(low, right)
-        return_ax.set_xlabel("simulated env steps / episode")
+        return_ax.set_xlabel("simulated env steps\n/ episode")
     axes[0, 0].set_ylabel("success rate (last step)")
     axes[1, 0].set_ylabel("mean sum of rewards")
     handles = {}  # every method once, whichever column it appears in
