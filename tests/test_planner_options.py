@@ -12,6 +12,7 @@ from dexterity.planning.planner import Planner, scores
 from dexterity.planning.runner import plan_episode
 from dexterity.sim.rollout import RolloutResult
 from dexterity.sim.state import Snapshot
+from test_crash_safety import same_demonstration
 from test_planner import closed_loop
 
 NU = 3
@@ -201,7 +202,9 @@ def _plans(snapshot, **settings) -> tuple[np.ndarray, list]:
     return action, stats.best_scores
 
 
-def test_the_residual_counts_while_the_egg_is_passed_and_not_once_it_is_in_the_goals_hand():
+def _passed_and_arrived() -> tuple[Snapshot, Snapshot]:
+    """EggHandOver-v0's reset (the egg passed: far from its goal) and the same state with the egg
+    moved 3 cm from its goal position (arrived, by 5 cm)."""
     from dexterity.envs.registry import make_planning_env
     from dexterity.sim.state import state_slices
 
@@ -213,7 +216,11 @@ def test_the_residual_counts_while_the_egg_is_passed_and_not_once_it_is_in_the_g
     state = passed.state.copy()
     # the egg 3 cm from the goal position, as it was turned: arrived by 5 cm, not by 2 cm
     state[egg_position] = passed.goal[:3] + [0.03, 0.0, 0.0]
-    arrived = Snapshot(state, passed.goal, 0)
+    return passed, Snapshot(state, passed.goal, 0)
+
+
+def test_the_residual_counts_while_the_egg_is_passed_and_not_once_it_is_in_the_goals_hand():
+    passed, arrived = _passed_and_arrived()
     for snapshot, counted in ((passed, True), (arrived, False)):
         action, best = _plans(snapshot, residual_weight=0.5, residual_until_within=0.05)
         same_action, same_best = _plans(snapshot, residual_weight=0.5 if counted else 0.0)
@@ -223,21 +230,6 @@ def test_the_residual_counts_while_the_egg_is_passed_and_not_once_it_is_in_the_g
     farther, _ = _plans(arrived, residual_weight=0.5, residual_until_within=0.02)
     np.testing.assert_array_equal(farther, _plans(arrived, residual_weight=0.5)[0])
     assert not np.array_equal(_plans(arrived, residual_weight=0.5)[1], _plans(arrived)[1])
-
-
-def _passed_and_arrived() -> tuple[Snapshot, Snapshot]:
-    """EggHandOver-v0's reset (the egg passed: far from its goal) and the same state with the egg
-    moved 3 cm from its goal position (arrived, by 5 cm)."""
-    from dexterity.envs.registry import make_planning_env
-    from dexterity.sim.state import state_slices
-
-    env = make_planning_env("EggHandOver-v0")
-    env.reset(seed=0)
-    passed = env.get_state()
-    egg_position = state_slices(env.model)["qpos"].start + env.task.object_qpos[0][:3]  # in the state vector
-    state = passed.state.copy()
-    state[egg_position] = passed.goal[:3] + [0.03, 0.0, 0.0]
-    return passed, Snapshot(state, passed.goal, 0)
 
 
 TRANSFER = {"residual_weight": 0.5, "residual_until_within": 0.05, "transfer_horizon": 5}
@@ -281,11 +273,7 @@ def test_a_run_checkpointed_during_the_transfer_resumes_to_the_uninterrupted_dem
     checkpoint = tmp_path / "run.npz"
     with ctrl_c_at_step(2):
         plan_episode("EggHandOver-v0", config, seed=1, checkpoint=checkpoint, **run)
-    resumed = plan_episode("EggHandOver-v0", config, seed=1, checkpoint=checkpoint, **run)
-    for field in ("actions", "states", "rewards", "plan_sim_steps"):
-        np.testing.assert_array_equal(getattr(resumed, field), getattr(uninterrupted, field), err_msg=field)
-    for resumed_scores, scores_then in zip(resumed.plan_best_scores, uninterrupted.plan_best_scores, strict=True):
-        np.testing.assert_array_equal(resumed_scores, scores_then)  # plans stop early: one list a step
+    same_demonstration(plan_episode("EggHandOver-v0", config, seed=1, checkpoint=checkpoint, **run), uninterrupted)
 
 
 def test_patience_stops_a_plan_that_no_longer_improves():
