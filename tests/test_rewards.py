@@ -9,6 +9,7 @@ import pytest
 
 import dexterity  # noqa: F401
 from dexterity.envs import GoalHandEnv, HandEnv, NoGoalHandEnv
+from dexterity.envs.names import OBJECT, free_joint
 from dexterity.envs.rewards import PoseReward, pen_spin_reward, pose_distances
 from dexterity.envs.rotations import quat_from_angle_axis, quat_multiply, rotation_distance, twist_and_tilt
 
@@ -172,3 +173,21 @@ def test_twist_and_tilt_split_a_rotation_into_a_roll_about_the_objects_own_axis_
         z_axis.append(np.zeros(3))
         mujoco.mju_rotVecQuat(z_axis[-1], np.array([0.0, 0.0, 1.0]), q)
     assert twist_and_tilt(achieved, goal)[1] == pytest.approx(np.arccos(np.dot(*z_axis)), abs=1e-9)
+
+
+def test_task_pose_errors_read_each_objects_free_joint_against_its_goal():
+    """The planner's arrival test and the frontier's analyses call ``Task.pose_errors``: a state with
+    the first egg 5 cm from its goal and the second turned 0.3 rad in place reads so, in a batch."""
+    task = gym.make("TwoEggCatchUnderArm-v0").unwrapped.task
+    yawed = quat_from_angle_axis(1.0, np.array([0, 0, 1.0]))
+    goal = np.concatenate([pose([0.9, 0.1, 0.3]), pose([1.0, -0.2, 0.35], yawed)])
+    turned = quat_multiply(goal[10:14], quat_from_angle_axis(0.3, np.array([1.0, 2.0, -1.0])))
+    qpos = np.zeros((2, task.model.nq))
+    first, second = (task.model.joint(free_joint(OBJECT, i)).qposadr[0] for i in range(2))
+    for row in qpos:
+        row[first : first + 7], row[second : second + 7] = goal[:7], goal[7:]
+    qpos[1, first : first + 3] += [0.03, 0.0, -0.04]
+    qpos[1, second + 3 : second + 7] = turned
+    distance, rotation = task.pose_errors(qpos, goal)
+    np.testing.assert_allclose(distance, [[0.0, 0.0], [0.05, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(rotation, [[0.0, 0.0], [0.0, 0.3]], atol=1e-6)

@@ -15,7 +15,7 @@ import numpy as np
 from dexterity.envs.actions import ControlMap
 from dexterity.envs.families import FAMILIES, Family
 from dexterity.envs.names import HAND_PREFIX, OBJECT, TARGET, free_joint, hand_suffix, site
-from dexterity.envs.rewards import REWARD_TYPES, PoseReward, pen_spin_reward
+from dexterity.envs.rewards import REWARD_TYPES, PoseReward, pen_spin_reward, pose_distances
 from dexterity.envs.scenes import OBJECTS, build_model
 
 N_SUBSTEPS = 20  # physics steps per environment step (dt = 0.04 s)
@@ -160,6 +160,12 @@ class Task:
 
     def achieved_goal(self, qpos: np.ndarray) -> np.ndarray:
         return qpos[..., self._achieved_index]
+
+    def pose_errors(self, qpos: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance (metres) and rotation (radians) of every object from its goal, ``(..., objects)``
+        each: the success test's own measure, so the planner's phase switch and the analyses of
+        finished episodes read arrival as the environment scores it."""
+        return pose_distances(self.achieved_goal(qpos), goal)
 
     def evaluate(
         self, qpos: np.ndarray, qvel: np.ndarray, site_xpos: np.ndarray, goal: np.ndarray | None

@@ -380,37 +380,32 @@ one not turned to within the success angle; every object within :data:`NEAR_GOAL
 success distance; an object that had arrived and is farther than that again; never arrived."""
 
 
-def _achieved_and_desired(demo: Demonstration, with_reset: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Every step's object poses and the goal's, flat ``(steps, 7 objects)`` each (``with_reset``:
-    the reset's state first, one row more)."""
+def _qpos_and_goal(demo: Demonstration, with_reset: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Every step's joint positions and the goal, one row a step (``with_reset``: the reset's state
+    first, one row more)."""
     from dexterity.sim.state import state_slices
 
-    task = _task(demo.env_id)
     states = [demo.initial_state, *demo.states] if with_reset else demo.states
-    qpos = np.asarray(states)[:, state_slices(task.model)["qpos"]]
-    return task.achieved_goal(qpos), np.broadcast_to(demo.goal, (len(qpos), len(demo.goal)))
+    qpos = np.asarray(states)[:, state_slices(_task(demo.env_id).model)["qpos"]]
+    return qpos, np.broadcast_to(demo.goal, (len(qpos), len(demo.goal)))
 
 
 def pose_errors(demo: Demonstration, with_reset: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Each step's distance (metres) and rotation (radians) of every object from its goal,
     ``(steps, objects)`` each, by the environments' own success measure (``with_reset``: the
     reset's state first, ``(steps + 1, objects)``)."""
-    from dexterity.envs.rewards import pose_distances
-
-    return pose_distances(*_achieved_and_desired(demo, with_reset))
+    return _task(demo.env_id).pose_errors(*_qpos_and_goal(demo, with_reset))
 
 
 def axis_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
     """Each step's twist about and tilt of every object's own z axis from its goal's (radians,
     ``(steps, objects)`` each; :func:`~dexterity.envs.rotations.twist_and_tilt`)."""
-    return _axis_errors(*_achieved_and_desired(demo))
-
-
-def _axis_errors(achieved: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from dexterity.envs.rewards import split_poses
     from dexterity.envs.rotations import twist_and_tilt
 
-    return twist_and_tilt(split_poses(achieved)[..., 3:], split_poses(desired)[..., 3:])
+    qpos, goal = _qpos_and_goal(demo)
+    achieved = _task(demo.env_id).achieved_goal(qpos)
+    return twist_and_tilt(split_poses(achieved)[..., 3:], split_poses(goal)[..., 3:])
 
 
 def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
@@ -431,12 +426,9 @@ def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
     ``tilt_at_end`` split the last step's rotation of the worst-turned object (:func:`axis_errors`):
     which of the two a "turning" episode failed to correct.
     """
-    from dexterity.envs.rewards import pose_distances
-
     task = _task(demo.env_id)
-    poses = _achieved_and_desired(demo)  # once: both error measures read the same poses
-    distance, rotation = pose_distances(*poses)
-    twist, tilt = _axis_errors(*poses)
+    distance, rotation = pose_errors(demo)
+    twist, tilt = axis_errors(demo)
     worst_at_end = int(np.argmax(rotation[-1]))
     arrived = np.flatnonzero(np.all(distance < NEAR_GOAL, axis=-1))
     worst_rotation = rotation.max(axis=-1)

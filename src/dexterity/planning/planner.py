@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from dexterity.coupling import couple_sequence
-from dexterity.envs.rewards import pose_distances
 from dexterity.planning.config import PlannerConfig
 from dexterity.planning.sampling import coloured_noise, interpolation_matrix, shift_matrix
 from dexterity.sim.rollout import RolloutEngine
@@ -199,7 +198,7 @@ class Planner:
         within = self.config.residual_until_within
         if not within:
             return self.config
-        distance, _ = pose_distances(self.engine.task.achieved_goal(snapshot.state[self._qpos]), snapshot.goal)
+        distance, _ = self.engine.task.pose_errors(snapshot.state[self._qpos], snapshot.goal)
         return self._transfer_config if np.any(distance >= within) else self._arrived_config
 
     def _evaluate(
