@@ -107,7 +107,7 @@ class PlannerConfig:
     """Metres. Above 0, the residual counts only in plans made while some object is at least this far
     from its goal position (the transfer: passed or thrown, not yet in the goal's hand); once every
     object is within it, plans score as with ``residual_weight`` 0. The authors' eggs arrive in the
-    second hand turned 0.18 rad and ours 0.58, and a residual over the whole episode turned the thrown
+    second hand turned a median 0.17 rad and ours 0.58, and a residual over the whole episode turned the thrown
     egg and the pen more before they arrived but then dropped the caught egg: this asks for the
     turn while the object is passed and leaves holding it to the reward. Stateless: each plan reads
     its own start, so a dropped object brings the residual back."""
