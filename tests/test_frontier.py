@@ -10,6 +10,7 @@ import pytest
 from dexterity.experiments.frontier import (
     GENERALISATION_TASKS,
     Point,
+    featured_lines,
     format_points,
     frontier_runs,
     markdown_points,
@@ -448,3 +449,21 @@ def test_phase_timing_plot_draws_the_groups(scdm_data, tmp_path, capsys, load_sc
     assert script.main(["--plot", str(figure), str(authors), str(ours)]) == 0
     assert f"figure -> {figure}" in capsys.readouterr().out
     assert figure.stat().st_size > 10_000
+
+
+def test_the_figure_draws_in_colour_the_baselines_and_the_lines_rated_on_enough_seeds():
+    def point(method, seeds, env_id="EggHandOver-v0"):
+        n = len(seeds)
+        return Point(env_id, method, 0.5e6, seeds, [True] * n, [20.0] * n, [10] * n, [1.0] * n)
+
+    ten, two = list(range(10)), [0, 1]
+    points = [
+        point("icem+lookahead=10", two),  # a screen: grey markers
+        point("paper", [0]),  # a baseline, on one seed
+        point("icem", two),
+        point("icem", ten, "PenHandOver-v0"),  # rated on one task is rated on all
+        point("icem+attempts=2", ten),  # restarts share a line
+        point("icem+attempts=4", two),
+        point("icem+log_reward_weight=0.1", ten[:4]),  # 4 seeds: still a screen
+    ]
+    assert featured_lines(points) == ["paper", "icem", "icem, restarts"]

@@ -593,6 +593,19 @@ def line_label(method: str) -> str:
 
 RATED_SEEDS = 5
 """Seeds a point needs before the figure draws its success interval and count (fewer: a screen)."""
+LINE_COLOURS = ("C0", "C1", "C2", "C3", "C4", "C5", "C6", "C8", "C9")
+BASELINES = ("quick", "paper")
+"""The issue's two baselines: the figure always draws them as lines of their own."""
+
+
+def featured_lines(points: Sequence[Point]) -> list[str]:
+    """The figure's lines drawn in colour, in the points' order: the baselines and every line with a
+    rated point (:data:`RATED_SEEDS` seeds at some budget on some task). A line that was only ever
+    screened is drawn as grey markers: twenty screens in twenty colours hide the lines that were
+    measured, and the README's tables name each screen."""
+    rated = {line_label(p.method) for p in points if len(p.solved) >= RATED_SEEDS}
+    lines = dict.fromkeys(line_label(p.method) for p in points)
+    return [line for line in lines if line in rated or line in BASELINES]
 
 
 def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
@@ -605,7 +618,8 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
     import matplotlib.pyplot as plt
 
     tasks = list(dict.fromkeys(p.env_id for p in points))
-    methods = list(dict.fromkeys(line_label(p.method) for p in points))
+    methods = featured_lines(points)
+    screens = [p for p in points if line_label(p.method) not in methods]
     fig, axes = plt.subplots(2, len(tasks), figsize=(3.6 * len(tasks), 5.6), squeeze=False)
     for column, env_id in enumerate(tasks):
         success_ax, return_ax = axes[0, column], axes[1, column]
@@ -621,8 +635,8 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
             rates = np.array([p.success_rate for p in mine])
             returns = np.array([p.mean_return for p in mine])
             rated = np.array([len(p.solved) >= RATED_SEEDS for p in mine])
-            # the 10 default colours (tab20's dark half), then tab20's light ones
-            colour = f"C{k}" if k < 10 else plt.get_cmap("tab20")(2 * (k % 10) + 1)
+            # the default colours but their grey (the screens'), then tab20's light ones
+            colour = LINE_COLOURS[k] if k < len(LINE_COLOURS) else plt.get_cmap("tab20")(2 * (k % 10) + 1)
             success_ax.plot(steps, rates, "-", color=colour, lw=1, alpha=0.6)
             return_ax.plot(steps, returns, "-", color=colour, lw=1, alpha=0.6)
             # a screen's few seeds say little about a rate: a small hollow marker, no interval, no count
@@ -636,6 +650,12 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
                 if counted:
                     success_ax.annotate(f"{sum(p.solved)}/{len(p.solved)}", (x, p.success_rate), fontsize=7,
                                         color=colour, textcoords="offset points", xytext=(5, 2))  # fmt: skip
+        here = [p for p in screens if p.env_id == env_id]
+        if here:
+            label = f"screens of {len({line_label(p.method) for p in screens})} other planners (README)"
+            steps = [np.mean(p.sim_steps) for p in here]
+            success_ax.plot(steps, [p.success_rate for p in here], "o", ms=3, mfc="none", color="0.6", label=label)
+            return_ax.plot(steps, [p.mean_return for p in here], "o", ms=3, mfc="none", color="0.6")
         reference = AUTHORS.get(env_id)
         if reference is not None:
             success_ax.plot([reference.sim_steps], [reference.success_rate], "k*", ms=10, label="authors (published)")
