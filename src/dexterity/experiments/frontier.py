@@ -400,12 +400,14 @@ def pose_errors(demo: Demonstration, with_reset: bool = False) -> tuple[np.ndarr
 def axis_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
     """Each step's twist about and tilt of every object's own z axis from its goal's (radians,
     ``(steps, objects)`` each; :func:`~dexterity.envs.rotations.twist_and_tilt`)."""
+    return _axis_errors(_task(demo.env_id), *_qpos_and_goal(demo))
+
+
+def _axis_errors(task, qpos: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from dexterity.envs.rewards import split_poses
     from dexterity.envs.rotations import twist_and_tilt
 
-    qpos, goal = _qpos_and_goal(demo)
-    achieved = _task(demo.env_id).achieved_goal(qpos)
-    return twist_and_tilt(split_poses(achieved)[..., 3:], split_poses(goal)[..., 3:])
+    return twist_and_tilt(split_poses(task.achieved_goal(qpos))[..., 3:], split_poses(goal)[..., 3:])
 
 
 def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
@@ -427,8 +429,9 @@ def phase_costs(demo: Demonstration) -> dict[str, float | str | None]:
     which of the two a "turning" episode failed to correct.
     """
     task = _task(demo.env_id)
-    distance, rotation = pose_errors(demo)
-    twist, tilt = axis_errors(demo)
+    qpos, goal = _qpos_and_goal(demo)  # once: both error measures read the same states
+    distance, rotation = task.pose_errors(qpos, goal)
+    twist, tilt = _axis_errors(task, qpos, goal)
     worst_at_end = int(np.argmax(rotation[-1]))
     arrived = np.flatnonzero(np.all(distance < NEAR_GOAL, axis=-1))
     worst_rotation = rotation.max(axis=-1)
@@ -653,9 +656,9 @@ def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
         here = [p for p in screens if p.env_id == env_id]
         if here:
             label = f"screens of {len({line_label(p.method) for p in screens})} other planners (README)"
-            steps = [np.mean(p.sim_steps) for p in here]
-            success_ax.plot(steps, [p.success_rate for p in here], "o", ms=3, mfc="none", color="0.6", label=label)
-            return_ax.plot(steps, [p.mean_return for p in here], "o", ms=3, mfc="none", color="0.6")
+            screened = [np.mean(p.sim_steps) for p in here]
+            success_ax.plot(screened, [p.success_rate for p in here], "o", ms=3, mfc="none", color="0.6", label=label)
+            return_ax.plot(screened, [p.mean_return for p in here], "o", ms=3, mfc="none", color="0.6")
         reference = AUTHORS.get(env_id)
         if reference is not None:
             success_ax.plot([reference.sim_steps], [reference.success_rate], "k*", ms=10, label="authors (published)")
