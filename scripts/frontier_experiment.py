@@ -8,6 +8,7 @@
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier \\
         --methods icem+attempts=4 --budgets 2e6 --seeds 10
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier --summarise-folder --markdown
+    .venv/bin/python scripts/frontier_experiment.py --results results/frontier --summarise-folder --featured
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier \\
         --paired icem+log_reward_weight=0.1@0.5M icem@0.5M
 
@@ -16,7 +17,8 @@ Plans every task x method x budget x seed as Ray tasks of ``--threads`` CPUs on 
 ``frontier.png`` into ``--results`` and prints the table. ``--summarise-folder`` plans nothing: it
 summarises every finished run in the folder afresh. ``--paired`` plans nothing either: it compares
 two of the summary's points on the seeds both have run. ``--markdown`` prints the table seed by seed
-in Markdown, as the README's tables are. ``attempts=N`` in a method restarts each unsolved episode
+in Markdown, as the README's tables are, and ``--featured`` a row per method and budget of the
+figure's coloured lines, the README's frontier table. ``attempts=N`` in a method restarts each unsolved episode
 up to N attempts in all, splitting the budget between them (``icem+attempts=4`` at 2M plans
 ``icem@0.5M`` up to 4 times; its first attempts are the runs of ``icem`` at 0.5M).
 """
@@ -32,6 +34,7 @@ from dexterity.experiments.frontier import (
     DEVELOPMENT_TASKS,
     GENERALISATION_TASKS,
     METHODS,
+    featured_table,
     format_points,
     markdown_points,
     read_points,
@@ -76,9 +79,15 @@ def main(argv: list[str] | None = None) -> int:
         metavar=("METHOD", "AGAINST"),
         help="plan nothing: compare two points of the summary (method or method@budget) on their common seeds",
     )
-    parser.add_argument("--markdown", action="store_true", help="print the points as a Markdown table, seed by seed")
+    shown = parser.add_mutually_exclusive_group()
+    shown.add_argument("--markdown", action="store_true", help="print the points as a Markdown table, seed by seed")
+    shown.add_argument(
+        "--featured",
+        action="store_true",
+        help="print the figure's coloured lines as a Markdown table, a row per method and budget",
+    )
     args = parser.parse_args(argv)
-    show = markdown_points if args.markdown else format_points
+    show = markdown_points if args.markdown else featured_table if args.featured else format_points
     if args.paired:
         try:
             print(format_pairings(paired(read_points(args.results), *args.paired)))

@@ -11,6 +11,7 @@ from dexterity.experiments.frontier import (
     GENERALISATION_TASKS,
     Point,
     featured_lines,
+    featured_table,
     format_points,
     frontier_runs,
     markdown_points,
@@ -467,3 +468,39 @@ def test_the_figure_draws_in_colour_the_baselines_and_the_lines_rated_on_enough_
         point("icem+log_reward_weight=0.1", ten[:4]),  # 4 seeds: still a screen
     ]
     assert featured_lines(points) == ["paper", "icem", "icem, restarts"]
+
+
+def test_the_featured_table_gives_each_coloured_line_a_row_per_budget_and_the_authors_last():
+    def point(method, env_id, budget, solved, returns, sim_steps, seconds):
+        n = len(solved)
+        return Point(env_id, method, budget, list(range(n)), solved, returns, sim_steps, seconds)
+
+    points = [
+        point("icem", "EggHandOver-v0", 0.5e6, [True, False] + [False] * 3, [20.0, 10.0] + [15.0] * 3,
+              [400_000, 600_000] + [500_000] * 3, [60.0, 180.0] + [180.0] * 3),
+        point("icem", "PenHandOver-v0", 0.5e6, [False] * 5, [5.0] * 5, [500_000] * 5, [180.0, 240.0] + [300.0] * 3),
+        point("icem+lookahead=10", "EggHandOver-v0", 0.5e6, [True], [25.0], [500_000], [600.0]),  # a screen
+        point("quick", "EggHandOver-v0", 0.25e6, [False], [2.0], [250_000], [300.0]),
+        point("icem", "BlockHandOver-v0", 0.5e6, [True] * 5, [22.0] * 5, [500_000] * 5, [60.0] * 5),  # not asked
+    ]  # fmt: skip
+    header, rule, quick, icem, authors = featured_table(points).splitlines()
+    assert header.startswith("| planner | budget | EggHandOver: solved, return | PenHandOver: solved, return |")
+    assert rule.count("|") == header.count("|")
+    # by hand: quick none solved; icem 15.0 of the authors' 26.6 (56%) and 5.0 of 21.1 (24%), ten
+    # episodes of 0.5 M on average, a median 180 s (3 min; five of the ten took 180 s), one solved for
+    # 5 M simulated
+    assert quick == "| `quick` | 0.25M | 0/1, 2.0 (8%) | - | - | 0.25 | 5 | none solved |"
+    assert icem == "| `icem` | 0.5M | 1/5, 15.0 (56%) | 0/5, 5.0 (24%) | - | 0.50 | 3 | 5.00 |"
+    # the authors over the three tasks' published episodes: (42.1 x 54 + 40.6 x 50 + 47.8 x 66) M over
+    # 170 episodes and 160 solved
+    assert authors == "| the authors | their budget | 98%, 26.6 | 86%, 21.1 | 97%, 41.9 | 43.9 | - | 46.6 |"
+
+
+def test_the_script_prints_the_featured_table_on_request(monkeypatch, load_script, capsys):
+    script = load_script("frontier_experiment")
+    points = [Point("EggHandOver-v0", "quick", 0.5e6, [0], [True], [25.0], [500_000], [600.0])]
+    monkeypatch.setattr(script, "run_frontier", lambda *args, **kwargs: points)
+    assert script.main(["--results", "unused", "--summarise-only", "--featured"]) == 0
+    assert capsys.readouterr().out.splitlines()[2] == "| `quick` | 0.5M | 1/1, 25.0 (94%) | - | - | 0.50 | 10 | 0.50 |"
+    with pytest.raises(SystemExit):  # one table at a time
+        script.main(["--results", "unused", "--summarise-only", "--featured", "--markdown"])

@@ -611,6 +611,53 @@ def featured_lines(points: Sequence[Point]) -> list[str]:
     return [line for line in lines if line in rated or line in BASELINES]
 
 
+def featured_table(points: Sequence[Point], tasks: Sequence[str] = DEVELOPMENT_TASKS) -> str:
+    """The figure's coloured lines as one Markdown row per method and budget: solved of seeds and
+    the share of the authors' return on each of ``tasks``, then what an episode and a solved
+    episode cost in simulated steps over the row's episodes, the baselines' rows first and the
+    authors' last. The figure in numbers, for the README:
+    generated from the summary, so it cannot drift from the files as a typed table can."""
+    order = {line: (line not in BASELINES, i) for i, line in enumerate(featured_lines(points))}
+    rows = {}
+    for p in points:
+        if p.env_id in tasks and line_label(p.method) in order:
+            rows.setdefault((p.method, p.budget), {})[p.env_id] = p
+    names = [env_id.removesuffix("-v0") for env_id in tasks]
+    lines = [
+        "| planner | budget | " + " | ".join(f"{name}: solved, return" for name in names)
+        + " | M steps / episode | median min / episode | M steps / solved episode |",
+        "|---|---|" + "---|" * len(tasks) + "---|---|---|",
+    ]  # fmt: skip
+    for (method, budget), by_task in sorted(rows.items(), key=lambda row: (order[line_label(row[0][0])], row[0][1])):
+        lines.append(f"| `{method}` | {budget_label(budget)} | " + " | ".join(_featured_cells(by_task, tasks)) + " |")
+    authors = [AUTHORS.get(env_id) for env_id in tasks]
+    cells = ["-" if ref is None else f"{ref.success_rate:.0%}, {ref.mean_return:.1f}" for ref in authors]
+    known = [ref for ref in authors if ref is not None]
+    simulated = sum(ref.sim_steps * ref.episodes for ref in known)
+    steps = f"{simulated / sum(ref.episodes for ref in known) / 1e6:.1f}" if known else "-"
+    per_solved = f"{simulated / sum(ref.solved for ref in known) / 1e6:.1f}" if known else "-"
+    lines.append("| the authors | their budget | " + " | ".join(cells) + f" | {steps} | - | {per_solved} |")
+    return "\n".join(lines)
+
+
+def _featured_cells(by_task: dict[str, Point], tasks: Sequence[str]) -> list[str]:
+    """One :func:`featured_table` row's cells after its planner and budget."""
+    cells, steps, seconds, solved = [], [], [], 0
+    for env_id in tasks:
+        p = by_task.get(env_id)
+        if p is None:
+            cells.append("-")
+            continue
+        ref = AUTHORS.get(env_id)
+        share = "" if ref is None else f" ({p.mean_return / ref.mean_return:.0%})"
+        cells.append(f"{sum(p.solved)}/{len(p.solved)}, {p.mean_return:.1f}{share}")
+        steps += p.sim_steps
+        seconds += p.seconds
+        solved += sum(p.solved)
+    per_solved = f"{sum(steps) / solved / 1e6:.2f}" if solved else "none solved"
+    return cells + [f"{np.mean(steps) / 1e6:.2f}", f"{np.median(seconds) / 60:.0f}", per_solved]
+
+
 def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
     """A column per task: success rate (top, with its 95% Wilson interval) and mean sum of rewards
     (bottom) against the mean simulated steps per episode, a line per method, the authors'
