@@ -479,6 +479,8 @@ def test_the_featured_table_gives_each_coloured_line_a_row_per_budget_and_the_au
         point("icem", "EggHandOver-v0", 0.5e6, [True, False] + [False] * 3, [20.0, 10.0] + [15.0] * 3,
               [400_000, 600_000] + [500_000] * 3, [60.0, 180.0] + [180.0] * 3),
         point("icem", "PenHandOver-v0", 0.5e6, [False] * 5, [5.0] * 5, [500_000] * 5, [180.0, 240.0] + [300.0] * 3),
+        point("icem", "EggCatchUnderarm-v0", 0.5e6, [False] * 5 + [True] * 2, [30.0] * 7,  # two more seeds
+              [500_000] * 5 + [1_000_000] * 2, [180.0] * 5 + [900.0] * 2),
         point("icem+lookahead=10", "EggHandOver-v0", 0.5e6, [True], [25.0], [500_000], [600.0]),  # a screen
         point("quick", "EggHandOver-v0", 0.25e6, [False], [2.0], [250_000], [300.0]),
         point("icem", "BlockHandOver-v0", 0.5e6, [True] * 5, [22.0] * 5, [500_000] * 5, [60.0] * 5),  # not asked
@@ -486,14 +488,14 @@ def test_the_featured_table_gives_each_coloured_line_a_row_per_budget_and_the_au
     header, rule, quick, icem, authors = featured_table(points).splitlines()
     assert header.startswith("| planner | budget | EggHandOver: solved, return | PenHandOver: solved, return |")
     assert rule.count("|") == header.count("|")
-    # by hand: quick none solved; icem 15.0 of the authors' 26.6 (56%) and 5.0 of 21.1 (24%), ten
-    # episodes of 0.5 M on average, a median 180 s (3 min; five of the ten took 180 s), one solved for
-    # 5 M simulated
-    assert quick == "| `quick` | 0.25M | 0/1, 2.0 (8%) | - | - | 0.25 | 5 | none solved |"
-    assert icem == "| `icem` | 0.5M | 1/5, 15.0 (56%) | 0/5, 5.0 (24%) | - | 0.50 | 3 | 5.00 |"
+    # by hand: quick none solved; icem 15.0 of the authors' 26.6 (56%), 5.0 of 21.1 (24%) and 30.0 of
+    # 41.9 (72%); its costs over seeds 0-4, which all three tasks ran: 15 episodes of 0.5 M on
+    # average, a median 180 s (3 min; ten of the fifteen took 180 s), one solved for 7.5 M simulated
+    assert quick == "| `quick` | 0.25M | 0/1, 2.0 (8%) | - | - | 1 | 0.25 | 5 | none solved |"
+    assert icem == "| `icem` | 0.5M | 1/5, 15.0 (56%) | 0/5, 5.0 (24%) | 2/7, 30.0 (72%) | 5 | 0.50 | 3 | 7.50 |"
     # the authors over the three tasks' published episodes: (42.1 x 54 + 40.6 x 50 + 47.8 x 66) M over
     # 170 episodes and 160 solved
-    assert authors == "| the authors | their budget | 98%, 26.6 | 86%, 21.1 | 97%, 41.9 | 43.9 | - | 46.6 |"
+    assert authors == "| the authors | their budget | 98%, 26.6 | 86%, 21.1 | 97%, 41.9 | - | 43.9 | - | 46.6 |"
 
 
 def test_the_script_prints_the_featured_table_on_request(monkeypatch, load_script, capsys):
@@ -501,6 +503,7 @@ def test_the_script_prints_the_featured_table_on_request(monkeypatch, load_scrip
     points = [Point("EggHandOver-v0", "quick", 0.5e6, [0], [True], [25.0], [500_000], [600.0])]
     monkeypatch.setattr(script, "run_frontier", lambda *args, **kwargs: points)
     assert script.main(["--results", "unused", "--summarise-only", "--featured"]) == 0
-    assert capsys.readouterr().out.splitlines()[2] == "| `quick` | 0.5M | 1/1, 25.0 (94%) | - | - | 0.50 | 10 | 0.50 |"
+    row = capsys.readouterr().out.splitlines()[2]
+    assert row == "| `quick` | 0.5M | 1/1, 25.0 (94%) | - | - | 1 | 0.50 | 10 | 0.50 |"
     with pytest.raises(SystemExit):  # one table at a time
         script.main(["--results", "unused", "--summarise-only", "--featured", "--markdown"])

@@ -614,9 +614,9 @@ def featured_lines(points: Sequence[Point]) -> list[str]:
 def featured_table(points: Sequence[Point], tasks: Sequence[str] = DEVELOPMENT_TASKS) -> str:
     """The figure's coloured lines as one Markdown row per method and budget: solved of seeds and
     the share of the authors' return on each of ``tasks``, then what an episode and a solved
-    episode cost in simulated steps over the row's episodes, the baselines' rows first and the
-    authors' last. The figure in numbers, for the README:
-    generated from the summary, so it cannot drift from the files as a typed table can."""
+    episode cost in simulated steps, the baselines' rows first and the authors' last. The figure in
+    numbers, for the README: generated from the summary, so it cannot drift from the files as a
+    typed table can."""
     order = {line: (line not in BASELINES, i) for i, line in enumerate(featured_lines(points))}
     rows = {}
     for p in points:
@@ -625,8 +625,8 @@ def featured_table(points: Sequence[Point], tasks: Sequence[str] = DEVELOPMENT_T
     names = [env_id.removesuffix("-v0") for env_id in tasks]
     lines = [
         "| planner | budget | " + " | ".join(f"{name}: solved, return" for name in names)
-        + " | M steps / episode | median min / episode | M steps / solved episode |",
-        "|---|---|" + "---|" * len(tasks) + "---|---|---|",
+        + " | seeds all ran | M steps / episode | median min / episode | M steps / solved episode |",
+        "|---|---|" + "---|" * len(tasks) + "---|---|---|---|",
     ]  # fmt: skip
     for (method, budget), by_task in sorted(rows.items(), key=lambda row: (order[line_label(row[0][0])], row[0][1])):
         lines.append(f"| `{method}` | {budget_label(budget)} | " + " | ".join(_featured_cells(by_task, tasks)) + " |")
@@ -636,26 +636,30 @@ def featured_table(points: Sequence[Point], tasks: Sequence[str] = DEVELOPMENT_T
     simulated = sum(ref.sim_steps * ref.episodes for ref in known)
     steps = f"{simulated / sum(ref.episodes for ref in known) / 1e6:.1f}" if known else "-"
     per_solved = f"{simulated / sum(ref.solved for ref in known) / 1e6:.1f}" if known else "-"
-    lines.append("| the authors | their budget | " + " | ".join(cells) + f" | {steps} | - | {per_solved} |")
+    lines.append("| the authors | their budget | " + " | ".join(cells) + f" | - | {steps} | - | {per_solved} |")
     return "\n".join(lines)
 
 
 def _featured_cells(by_task: dict[str, Point], tasks: Sequence[str]) -> list[str]:
-    """One :func:`featured_table` row's cells after its planner and budget."""
-    cells, steps, seconds, solved = [], [], [], 0
+    """One :func:`featured_table` row's cells after its planner and budget. Its costs are over the
+    seeds that every task of the row has run, so a task confirmed on more seeds than the others
+    does not weigh more in them."""
+    cells = []
     for env_id in tasks:
         p = by_task.get(env_id)
-        if p is None:
-            cells.append("-")
-            continue
         ref = AUTHORS.get(env_id)
-        share = "" if ref is None else f" ({p.mean_return / ref.mean_return:.0%})"
-        cells.append(f"{sum(p.solved)}/{len(p.solved)}, {p.mean_return:.1f}{share}")
-        steps += p.sim_steps
-        seconds += p.seconds
-        solved += sum(p.solved)
-    per_solved = f"{sum(steps) / solved / 1e6:.2f}" if solved else "none solved"
-    return cells + [f"{np.mean(steps) / 1e6:.2f}", f"{np.median(seconds) / 60:.0f}", per_solved]
+        share = "" if p is None or ref is None else f" ({p.mean_return / ref.mean_return:.0%})"
+        cells.append("-" if p is None else f"{sum(p.solved)}/{len(p.solved)}, {p.mean_return:.1f}{share}")
+    common = set.intersection(*(set(p.seeds) for p in by_task.values()))
+    episodes = [
+        (steps, seconds, solved)
+        for p in by_task.values()
+        for seed, steps, seconds, solved in zip(p.seeds, p.sim_steps, p.seconds, p.solved)
+        if seed in common
+    ]
+    steps, seconds, solved = (np.array(column) for column in zip(*episodes))
+    per_solved = f"{steps.sum() / solved.sum() / 1e6:.2f}" if solved.any() else "none solved"
+    return cells + [f"{len(common)}", f"{steps.mean() / 1e6:.2f}", f"{np.median(seconds) / 60:.0f}", per_solved]
 
 
 def plot_frontier(points: Sequence[Point], path: str | os.PathLike) -> Path:
