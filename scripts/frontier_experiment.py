@@ -18,9 +18,9 @@ Plans every task x method x budget x seed as Ray tasks of ``--threads`` CPUs on 
 summarises every finished run in the folder afresh. ``--paired`` plans nothing either: it compares
 two of the summary's points on the seeds both have run. ``--markdown`` prints the table seed by seed
 in Markdown, as the README's tables are, and ``--featured`` a row per method and budget of the
-figure's coloured lines, the README's frontier table. ``attempts=N`` in a method restarts each unsolved episode
-up to N attempts in all, splitting the budget between them (``icem+attempts=4`` at 2M plans
-``icem@0.5M`` up to 4 times; its first attempts are the runs of ``icem`` at 0.5M).
+figure's coloured lines, the README's frontier table. ``attempts=N`` in a method restarts each
+unsolved episode up to N attempts in all, splitting the budget between them (``icem+attempts=4``
+at 2M plans ``icem@0.5M`` up to 4 times; its first attempts are the runs of ``icem`` at 0.5M).
 """
 
 from __future__ import annotations

@@ -496,6 +496,14 @@ def test_the_featured_table_gives_each_coloured_line_a_row_per_budget_and_the_au
     # the authors over the three tasks' published episodes: (42.1 x 54 + 40.6 x 50 + 47.8 x 66) M over
     # 170 episodes and 160 solved
     assert authors == "| the authors | their budget | 98%, 26.6 | 86%, 21.1 | 97%, 41.9 | - | 43.9 | - | 46.6 |"
+    apart = [  # two tasks on different seeds: nothing to cost in common
+        Point("EggHandOver-v0", "quick", 0.5e6, [0], [True], [25.0], [500_000], [600.0]),
+        Point("PenHandOver-v0", "quick", 0.5e6, [1], [False], [3.0], [500_000], [600.0]),
+    ]
+    assert (
+        featured_table(apart).splitlines()[2]
+        == "| `quick` | 0.5M | 1/1, 25.0 (94%) | 0/1, 3.0 (14%) | - | 0 | - | - | - |"
+    )
 
 
 def test_the_script_prints_the_featured_table_on_request(monkeypatch, load_script, capsys):

@@ -550,6 +550,19 @@ def format_points(points: Sequence[Point]) -> str:
     return columns(header, rows)
 
 
+def _return_share(point: Point) -> str:
+    """`` (84%)``: the point's mean return as a share of the authors' on its task; "" where they
+    published none."""
+    ref = AUTHORS.get(point.env_id)
+    return "" if ref is None else f" ({point.mean_return / ref.mean_return:.0%})"
+
+
+def _authors_cell(env_id: str) -> str:
+    """The authors' success rate and mean return on ``env_id``, as the Markdown tables show them."""
+    ref = AUTHORS.get(env_id)
+    return "-" if ref is None else f"{ref.success_rate:.0%}, {ref.mean_return:.1f}"
+
+
 def markdown_points(points: Sequence[Point]) -> str:
     """The points as a Markdown table with every seed's return (✓ solved), for a README or an issue:
     a table pasted from here cannot drift from the files, as one typed by hand can."""
@@ -559,9 +572,7 @@ def markdown_points(points: Sequence[Point]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for p in points:
-        ref = AUTHORS.get(p.env_id)
         low, high = p.success_interval
-        share = "" if ref is None else f" ({p.mean_return / ref.mean_return:.0%})"
         per_seed = ", ".join(
             f"{seed}: {value:.1f}{'✓' if solved else ''}{f' ({n} attempts)' if n > 1 else ''}"
             for seed, value, solved, n in zip(p.seeds, p.returns, p.solved, p.attempts)
@@ -572,11 +583,11 @@ def markdown_points(points: Sequence[Point]) -> str:
             budget_label(p.budget),
             f"{sum(p.solved)}/{len(p.solved)}",
             f"{low:.0%}-{high:.0%}",
-            f"{p.mean_return:.1f}{share}",
+            f"{p.mean_return:.1f}{_return_share(p)}",
             per_seed,
             f"{np.median(p.seconds) / 60:.0f}",
             f"{np.mean(p.sim_steps) / 1e6:.2f}",
-            "-" if ref is None else f"{ref.success_rate:.0%}, {ref.mean_return:.1f}",
+            _authors_cell(p.env_id),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -630,9 +641,8 @@ def featured_table(points: Sequence[Point], tasks: Sequence[str] = DEVELOPMENT_T
     ]  # fmt: skip
     for (method, budget), by_task in sorted(rows.items(), key=lambda row: (order[line_label(row[0][0])], row[0][1])):
         lines.append(f"| `{method}` | {budget_label(budget)} | " + " | ".join(_featured_cells(by_task, tasks)) + " |")
-    authors = [AUTHORS.get(env_id) for env_id in tasks]
-    cells = ["-" if ref is None else f"{ref.success_rate:.0%}, {ref.mean_return:.1f}" for ref in authors]
-    known = [ref for ref in authors if ref is not None]
+    cells = [_authors_cell(env_id) for env_id in tasks]
+    known = [AUTHORS[env_id] for env_id in tasks if env_id in AUTHORS]
     simulated = sum(ref.sim_steps * ref.episodes for ref in known)
     steps = f"{simulated / sum(ref.episodes for ref in known) / 1e6:.1f}" if known else "-"
     per_solved = f"{simulated / sum(ref.solved for ref in known) / 1e6:.1f}" if known else "-"
@@ -644,13 +654,13 @@ def _featured_cells(by_task: dict[str, Point], tasks: Sequence[str]) -> list[str
     """One :func:`featured_table` row's cells after its planner and budget. Its costs are over the
     seeds that every task of the row has run, so a task confirmed on more seeds than the others
     does not weigh more in them."""
-    cells = []
-    for env_id in tasks:
-        p = by_task.get(env_id)
-        ref = AUTHORS.get(env_id)
-        share = "" if p is None or ref is None else f" ({p.mean_return / ref.mean_return:.0%})"
-        cells.append("-" if p is None else f"{sum(p.solved)}/{len(p.solved)}, {p.mean_return:.1f}{share}")
+    cells = [
+        "-" if p is None else f"{sum(p.solved)}/{len(p.solved)}, {p.mean_return:.1f}{_return_share(p)}"
+        for p in (by_task.get(env_id) for env_id in tasks)
+    ]
     common = set.intersection(*(set(p.seeds) for p in by_task.values()))
+    if not common:  # its tasks ran different seeds: no costs to compare
+        return cells + ["0", "-", "-", "-"]
     episodes = [
         (steps, seconds, solved)
         for p in by_task.values()
