@@ -319,6 +319,42 @@ def test_kept_elites_start_the_next_plan_unperturbed_and_shifted():
     assert 0.15 < perturbed.mean() < 0.45  # the other rows are copies with sparse noise (f_n 0.3)
 
 
+def _rolled_populations(**settings) -> list[np.ndarray]:
+    """Every population a plan rolled out, uncoupled (beta 1) so that its actions are its sequences."""
+    rolled = []
+
+    def reward(call, actions):
+        rolled.append(actions.copy())
+        return -((actions - 0.3) ** 2).sum(axis=(1, 2))
+
+    planner(ScriptedEngine(reward=reward), iterations=3, beta=1.0, **settings).plan(SNAPSHOT, 0)
+    return rolled
+
+
+def test_the_elites_mean_replaces_one_perturbed_copy_and_nothing_else():
+    plain, with_mean = _rolled_populations(), _rolled_populations(elite_mean=True)
+    np.testing.assert_array_equal(plain[0], with_mean[0])  # the first population is drawn as before
+    for before, after in zip(with_mean, with_mean[1:]):
+        elites = before[np.argsort(((before - 0.3) ** 2).sum(axis=(1, 2)), kind="stable")[:4]]
+        np.testing.assert_allclose(after[4], elites.mean(axis=0))  # row 4 follows the 4 elites
+    # with the same random stream, every other row is what the plan without the mean rolls out
+    # from the same elites: the second population's (the first refill's) elites are shared
+    np.testing.assert_array_equal(np.delete(plain[1], 4, axis=0), np.delete(with_mean[1], 4, axis=0))
+
+
+def test_the_elites_mean_finds_a_smooth_optimum_closer_than_their_perturbed_copies():
+    def best_after(seed: int, **settings) -> float:
+        engine = ScriptedEngine(reward=lambda call, actions: -((actions - 0.3) ** 2).sum(axis=(1, 2)))
+        config = preset("paper", horizon=4, population=40, elite_frac=0.1, schedule="constant", beta=1.0)
+        p = Planner(config.with_overrides(iterations=12, **settings), engine, 10, np.random.default_rng(seed))
+        return p.plan(SNAPSHOT, 0)[1].best_scores[-1]
+
+    plain = [best_after(seed) for seed in range(5)]
+    with_mean = [best_after(seed, elite_mean=True) for seed in range(5)]
+    assert np.median(with_mean) > np.median(plain)
+    assert sum(m > p for m, p in zip(with_mean, plain)) >= 4
+
+
 @pytest.mark.parametrize(
     ("settings", "expected_scale"),
     [
@@ -439,6 +475,7 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"method": "mppi", "shrink_horizon": True}, "apply to TOPDM only"),
         ({"method": "mppi", "log_reward_weight": 0.1}, "apply to TOPDM only"),
         ({"method": "mppi", "lookahead": 5}, "apply to TOPDM only"),
+        ({"method": "mppi", "elite_mean": True}, "apply to TOPDM only"),
     ],
 )
 def test_impossible_option_settings_are_refused_with_the_reason(settings, message):
@@ -454,8 +491,9 @@ def test_impossible_option_settings_are_refused_with_the_reason(settings, messag
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, shrink_horizon=True),
         preset("icem", horizon=3, population=100, iterations=2, residual_weight=0.02, residual_until_within=0.05),
         preset("icem", horizon=3, population=100, iterations=2, **{**TRANSFER, "transfer_horizon": 4}),
+        preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, elite_mean=True),
     ],
-    ids=["spline", "icem+log+shrink", "icem+residual-until-arrival", "icem+transfer-horizon"],
+    ids=["spline", "icem+log+shrink", "icem+residual-until-arrival", "icem+transfer-horizon", "icem+log+mean"],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):
     reference = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=1)

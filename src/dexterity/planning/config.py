@@ -65,6 +65,12 @@ class PlannerConfig:
     keep_elites: int = 0
     """Elites of the last plan, shifted by one step, that seed the next plan's carried population
     (iCEM's shift-elites; with few iterations per step the search continues across steps)."""
+    elite_mean: bool = False
+    """Each refilled population rolls out its elites' mean in place of one perturbed copy (CEM's
+    fitted mean; iCEM adds it to its samples). TOPDM only ever executes a sequence it sampled, so
+    near the goal it moves by whole perturbations of sigma_n on a few dimensions; the mean of the
+    elites takes the average of the perturbations that helped, a step about sigma_n / sqrt(elites)
+    long in every dimension at once, which a held object's last centimetre may need."""
     noise_decay: float = 1.0
     """sigma_n is multiplied by this after every iteration of a plan (annealing, DIAL-MPC)."""
     elite_noise_floor: float = 0.0
@@ -296,6 +302,7 @@ SAMPLE_EFFICIENCY = (
     "interpolation",
     "population_decay",
     "keep_elites",
+    "elite_mean",
     "noise_decay",
     "elite_noise_floor",
     "horizon_noise_growth",

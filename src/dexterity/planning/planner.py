@@ -345,6 +345,8 @@ class Planner:
                 new_z = part_z[copies]
                 spread = part_z[elites].std(axis=0) if c.elite_noise_floor else None
                 new_z[n_elite:] = self._perturb(new_z[n_elite:], done, spread=spread)
+                if c.elite_mean and len(new_z) > n_elite:  # after the noise: the random stream is unchanged
+                    new_z[n_elite] = part_z[elites].mean(axis=0)
                 refilled.append((new_z, part_previous[copies], part_has[copies]))
             populations = refilled
         if best_row is None:
