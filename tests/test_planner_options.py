@@ -36,9 +36,9 @@ class ScriptedEngine:
         return RolloutResult(rewards.copy(), zeros + self.success, zeros > 0, np.zeros(n, dtype=bool))
 
 
-def planner(engine, **settings) -> Planner:
+def planner(engine, seed: int = 0, **settings) -> Planner:
     config = preset("paper", horizon=4, population=40, elite_frac=0.1, schedule="constant", **settings)
-    return Planner(config, engine, 10, np.random.default_rng(0))
+    return Planner(config, engine, 10, np.random.default_rng(seed))
 
 
 def test_population_decays_per_iteration_down_to_two_per_elite():
@@ -319,13 +319,18 @@ def test_kept_elites_start_the_next_plan_unperturbed_and_shifted():
     assert 0.15 < perturbed.mean() < 0.45  # the other rows are copies with sparse noise (f_n 0.3)
 
 
+def _squared_distance(actions: np.ndarray) -> np.ndarray:
+    """Per row: how far a sequence is from every action at 0.3, a smooth optimum."""
+    return ((actions - 0.3) ** 2).sum(axis=(1, 2))
+
+
 def _rolled_populations(**settings) -> list[np.ndarray]:
     """Every population a plan rolled out, uncoupled (beta 1) so that its actions are its sequences."""
     rolled = []
 
     def reward(call, actions):
         rolled.append(actions.copy())
-        return -((actions - 0.3) ** 2).sum(axis=(1, 2))
+        return -_squared_distance(actions)
 
     planner(ScriptedEngine(reward=reward), iterations=3, beta=1.0, **settings).plan(SNAPSHOT, 0)
     return rolled
@@ -335,7 +340,7 @@ def test_the_elites_mean_replaces_one_perturbed_copy_and_nothing_else():
     plain, with_mean = _rolled_populations(), _rolled_populations(elite_mean=True)
     np.testing.assert_array_equal(plain[0], with_mean[0])  # the first population is drawn as before
     for before, after in zip(with_mean, with_mean[1:]):
-        elites = before[np.argsort(((before - 0.3) ** 2).sum(axis=(1, 2)), kind="stable")[:4]]
+        elites = before[np.argsort(_squared_distance(before), kind="stable")[:4]]
         np.testing.assert_allclose(after[4], elites.mean(axis=0))  # row 4 follows the 4 elites
     # with the same random stream, every other row is what the plan without the mean rolls out
     # from the same elites: the second population's (the first refill's) elites are shared
@@ -344,9 +349,8 @@ def test_the_elites_mean_replaces_one_perturbed_copy_and_nothing_else():
 
 def test_the_elites_mean_finds_a_smooth_optimum_closer_than_their_perturbed_copies():
     def best_after(seed: int, **settings) -> float:
-        engine = ScriptedEngine(reward=lambda call, actions: -((actions - 0.3) ** 2).sum(axis=(1, 2)))
-        config = preset("paper", horizon=4, population=40, elite_frac=0.1, schedule="constant", beta=1.0)
-        p = Planner(config.with_overrides(iterations=12, **settings), engine, 10, np.random.default_rng(seed))
+        engine = ScriptedEngine(reward=lambda call, actions: -_squared_distance(actions))
+        p = planner(engine, seed, iterations=12, beta=1.0, **settings)
         return p.plan(SNAPSHOT, 0)[1].best_scores[-1]
 
     plain = [best_after(seed) for seed in range(5)]

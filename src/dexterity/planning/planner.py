@@ -342,11 +342,11 @@ class Planner:
                 offset += len(part_z)
                 elites = np.argsort(-part_scores, kind="stable")[:n_elite]
                 copies = np.resize(elites, c.population_at(initial, done))
-                new_z = part_z[copies]
-                spread = part_z[elites].std(axis=0) if c.elite_noise_floor else None
+                new_z, elite_z = part_z[copies], part_z[elites]
+                spread = elite_z.std(axis=0) if c.elite_noise_floor else None
                 new_z[n_elite:] = self._perturb(new_z[n_elite:], done, spread=spread)
                 if c.elite_mean and len(new_z) > n_elite:  # after the noise: the random stream is unchanged
-                    new_z[n_elite] = part_z[elites].mean(axis=0)
+                    new_z[n_elite] = elite_z.mean(axis=0)
                 refilled.append((new_z, part_previous[copies], part_has[copies]))
             populations = refilled
         if best_row is None:
