@@ -17,12 +17,11 @@ steps.
 from __future__ import annotations
 
 import argparse
-import glob
 
 import numpy as np
 
-from dexterity.data.convert import read_any_demonstration
-from dexterity.data.demonstration import Demonstration, expand_paths
+from dexterity.data.convert import read_episode_group
+from dexterity.data.demonstration import Demonstration
 from dexterity.envs.registry import make_planning_env
 from dexterity.sim.state import Snapshot
 
@@ -52,10 +51,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=10, help="steps to hold still")
     args = parser.parse_args()
     for group in args.groups:
-        held, recorded, passed, own_passed, episodes = [], [], [], [], 0
-        matched = sorted(path for path in glob.glob(group) if path.endswith((".npz", ".pkl")))
-        for path in expand_paths(matched or [group], (".npz", ".pkl"), what="episode"):
-            demo = read_any_demonstration(path)
+        held, recorded, passed, own_passed = [], [], [], []
+        for demo in read_episode_group(group):
             succeeded = np.flatnonzero(np.asarray(demo.success) > 0)
             if len(succeeded) == 0:
                 continue
@@ -67,13 +64,12 @@ def main() -> None:
             recorded.append(np.asarray(demo.rewards[start : start + args.steps]))
             passed.append(int(successes.sum()))
             own_passed.append(int(np.sum(np.asarray(demo.success[start : start + args.steps]) > 0)))
-            episodes += 1
-        if not episodes:
+        if not held:
             print(f"{group}: no episode succeeds early enough to hold for {args.steps} steps")
             continue
         held, recorded = np.array(held), np.array(recorded)
         steps = "  ".join(f"{k + 1}: {_median_quartiles(held[:, k])}" for k in (0, 2, 4, args.steps - 1))
-        print(f"{group}: {episodes} episodes, held from {args.after} steps after the first success")
+        print(f"{group}: {len(held)} episodes, held from {args.after} steps after the first success")
         print(f"  reward while held, step {steps}")
         print(
             f"  steps that succeed, median of {args.steps}: held {np.median(passed):.0f}, the episode's own "

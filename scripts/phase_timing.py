@@ -34,13 +34,11 @@ a row per task): whether the object is turned while it is passed or only in the 
 from __future__ import annotations
 
 import argparse
-import glob
 import sys
 
 import numpy as np
 
-from dexterity.data.convert import read_any_demonstration
-from dexterity.data.demonstration import expand_paths
+from dexterity.data.convert import read_any_demonstration, read_episode_group
 from dexterity.experiments.frontier import OUTCOMES, axis_errors, outcome_counts, phase_costs, pose_errors
 from dexterity.experiments.profiles import plot_pose_profiles
 
@@ -114,9 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     read = []
     for group in args.groups:
-        # a glob over a folder of running runs also matches their ``.npz.lock`` files: episodes only
-        matched = sorted(path for path in glob.glob(group) if path.endswith((".npz", ".pkl")))
-        demos = [read_any_demonstration(p) for p in expand_paths(matched or [group], (".npz", ".pkl"))]
+        demos = read_episode_group(group)
         read.append(demos)
         phases = [phase_costs(demo) for demo in demos]
         arrived = [p["arrived_at_step"] for p in phases if p["arrived_at_step"] is not None]

@@ -36,6 +36,7 @@ Reading a published file and checking its arrays is :mod:`dexterity.data.scdm`'s
 from __future__ import annotations
 
 import functools
+import glob
 import os
 from pathlib import Path, PurePosixPath
 
@@ -276,6 +277,19 @@ def read_any_demonstration(path: str | os.PathLike) -> Demonstration:
             raise DemonstrationError(
                 f"{os.fspath(path)}: neither our demonstration ({ours}) nor a published trajectory ({theirs})"
             ) from None
+
+
+def read_episode_group(group: str) -> list[Demonstration]:
+    """Every episode of one group that the analysis scripts take: a quoted glob, a folder (every
+    ``.npz`` and ``.pkl`` below it) or a file, ours or the authors', each read as
+    :func:`read_any_demonstration` reads it.
+
+    A glob over a folder of running runs also matches their ``.npz.lock`` files, so a glob keeps
+    episode files only; a group the glob matches nothing of is expanded as a path (and its error
+    names it).
+    """
+    matched = sorted(path for path in glob.glob(group) if path.endswith(SUFFIXES))
+    return [read_any_demonstration(path) for path in expand_paths(matched or [group], SUFFIXES)]
 
 
 def import_scdm(paths: list[Path], out_dir: Path, env_id: str | None = None) -> list[Path]:
