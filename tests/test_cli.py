@@ -59,21 +59,23 @@ def test_a_horizon_longer_than_the_episode_is_refused_before_any_run_starts(tmp_
     assert "Ray" not in result.stderr and not list(tmp_path.iterdir())
 
 
-def test_plan_scales_the_population_to_the_steps_asked_for_and_names_the_file_as_the_frontier_does(tmp_path):
+def test_plan_scales_the_population_to_the_steps_asked_for_and_names_the_file_as_the_frontier_does(tmp_path, capsys):
+    from dexterity.cli import main
     from dexterity.data.demonstration import load_demonstration
     from dexterity.experiments.frontier import frontier_runs
 
     plan = ["plan", "EggHandOver-v0", "--set", "horizon=2", "--episode-steps", "4", "--no-progress"]
-    dexterity(*plan, "--sim-steps", "2e4", "--out", str(tmp_path))
-    [(run, _, _)] = frontier_runs(["EggHandOver-v0"], ["quick+horizon=2"], [2e4], [0], episode_steps=4)
+    dexterity(*plan, "--sim-steps", "1e4", "--out", str(tmp_path))
+    [(run, _, _)] = frontier_runs(["EggHandOver-v0"], ["quick+horizon=2"], [1e4], [0], episode_steps=4)
     [file] = tmp_path.glob("*.npz")
-    assert file.name == run.path(tmp_path).name == "EggHandOver-v0_quick+horizon=2@0.02M_seed0.npz"
+    assert file.name == run.path(tmp_path).name == "EggHandOver-v0_quick+horizon=2@0.01M_seed0.npz"
     demo = load_demonstration(file)
-    # quick never stops a plan early, so the episode simulates its nominal budget: 2e4 to within a population step
-    assert demo.config["population"] != 200 and abs(sum(demo.plan_sim_steps) - 2e4) < 0.05 * 2e4
+    # quick never stops a plan early, so the episode simulates its nominal budget: 1e4 to within a population step
+    assert demo.config["population"] != 200 and abs(sum(demo.plan_sim_steps) - 1e4) < 0.05 * 1e4
     for bad in ("0", "-1e5", "nan", "many"):
-        result = dexterity(*plan, f"--sim-steps={bad}", "--out", str(tmp_path / bad), check=False)
-        assert result.returncode == 2 and f"expected a positive number, got '{bad}'" in result.stderr
+        with pytest.raises(SystemExit) as exit_:
+            main([*plan, f"--sim-steps={bad}", "--out", str(tmp_path / bad)])
+        assert exit_.value.code == 2 and f"expected a positive number, got '{bad}'" in capsys.readouterr().err
 
 
 def test_plan_on_ray_makes_the_same_demonstrations(planned, tmp_path):
@@ -186,6 +188,10 @@ def test_user_errors_exit_2_with_one_line(tmp_path):
         (["plan", "EggHandOver-v0", "--set", "elite_frac=0.03", "--preset", "paper"], "does not divide"),
         (["replay", str(bad)], "truncated or corrupt"),
         (["render", str(bad), "-o", str(tmp_path / "x.avi")], "truncated or corrupt"),
+        (
+            ["render", str(bad), "-o", str(tmp_path / "x.gif"), "--width", "0"],
+            "expected a positive whole number, got '0'",
+        ),
     ]
     for args, message in cases:
         result = dexterity(*args, check=False)
@@ -287,7 +293,9 @@ def test_an_unwritable_video_path_is_one_line_naming_it(planned, tmp_path, capfd
     one_line_error(capfd.readouterr().err, "dexterity render: error: cannot write the video", f": {named}")
 
 
-def test_every_subcommand_has_help():
+def test_every_subcommand_has_help(capsys):
+    from dexterity.cli import main
+
     commands = (
         "envs",
         "plan",
@@ -303,7 +311,9 @@ def test_every_subcommand_has_help():
         "demo",
     )
     for command in commands:
-        assert "usage: dexterity " + command in dexterity(command, "--help").stdout
+        with pytest.raises(SystemExit) as exit_:
+            main([command, "--help"])
+        assert exit_.value.code == 0 and "usage: dexterity " + command in capsys.readouterr().out
 
 
 def test_envs_lists_every_id():
@@ -391,10 +401,16 @@ def test_train_then_watch_the_policy_past_250_steps(tmp_path, scdm_data):
     )
     assert (run / "policy.pt").is_file() and (run / "curve.csv").is_file()
     assert "300 steps" in result.stdout
-    video = tmp_path / "spin.gif"
-    watched = dexterity("rollout-policy", str(run), "--steps", "260", "--video", str(video))
+    watched = dexterity("rollout-policy", str(run), "--steps", "260")
     assert "260 steps: return" in watched.stdout
-    assert len(list(iio.imiter(video))) > 1
+    # filmed apart and short: a software-rendered frame costs as much as a hundred unfilmed steps
+    video = tmp_path / "spin.gif"
+    filmed = dexterity(
+        "rollout-policy", str(run), "--steps", "3", "--video", str(video), "--width", "96", "--height", "72"
+    )
+    assert "3 steps: return" in filmed.stdout and f"video -> {video}" in filmed.stdout
+    frames = list(iio.imiter(video))
+    assert len(frames) == 4 and frames[0].shape[:2] == (72, 96)  # the reset, then one frame a step
 
 
 BLOCK_BUDGET = [*TINY, "--set", "population=60", "--set", "elite_frac=0.05", "--episode-steps", "8", "--no-progress"]
@@ -568,9 +584,11 @@ def test_demo_plans_films_and_names_the_video_after_its_run(tmp_path, monkeypatc
     tiny = preset("paper", horizon=2, iterations=1, population=20, elite_frac=0.1, name="demo-test")
     monkeypatch.setitem(PRESETS, "demo-test", tiny)
     monkeypatch.setattr(cli, "DEMO_PRESET", "demo-test")
-    cli.main(["demo", "--out", str(tmp_path), "--no-progress"])
+    cli.main(["demo", "--out", str(tmp_path), "--no-progress", "--width", "96", "--height", "72"])
     video = tmp_path / "EggHandOver-v0_demo-test_seed0.mp4"
-    assert video.stat().st_size > 0 and (tmp_path / "EggHandOver-v0_demo-test_seed0.npz").is_file()
+    assert (tmp_path / "EggHandOver-v0_demo-test_seed0.npz").is_file()
+    frames = list(iio.imiter(video))
+    assert len(frames) == 51 and frames[0].shape[:2] == (72, 96)  # the reset and the 50 steps, at the size asked
     assert f"video -> {video}" in capsys.readouterr().out
 
 

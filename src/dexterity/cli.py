@@ -195,7 +195,9 @@ def cmd_train(args: argparse.Namespace) -> None:
 def cmd_rollout_policy(args: argparse.Namespace) -> None:
     from dexterity.rl import rollout_policy
 
-    episode = rollout_policy(args.checkpoint, args.steps, args.video, seed=args.seed)
+    episode = rollout_policy(
+        args.checkpoint, args.steps, args.video, seed=args.seed, width=args.width, height=args.height
+    )
     print(f"{args.steps} steps: return {episode.total_return:.1f}, longest spin {episode.spin_steps} steps")
     if args.video:
         print(f"video -> {args.video}")
@@ -210,7 +212,8 @@ def cmd_demo(args: argparse.Namespace) -> None:
     out = Path(args.out)
     run = Run(args.env_id, preset(DEMO_PRESET), args.seed)
     demos = _plan_and_summarise([run], out, 0, not args.no_progress)
-    video = write_video(demonstration_frames(demos[0]), run.path(out).with_suffix(".mp4"))
+    frames = demonstration_frames(demos[0], args.width, args.height)
+    video = write_video(frames, run.path(out).with_suffix(".mp4"))
     print(f"\nvideo -> {video}")
 
 
@@ -301,6 +304,12 @@ def _add_ray_option(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_picture_size(p: argparse.ArgumentParser, what: str) -> None:
+    """One pair of size options for every command that films: software rendering costs go with the pixels."""
+    p.add_argument("--width", type=_positive_int, default=640, help=f"width of {what} in pixels (default 640)")
+    p.add_argument("--height", type=_positive_int, default=480, help="height in pixels (default 480)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from dexterity.planning.config import PRESETS
 
@@ -388,8 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("demos", nargs="+")
     p.add_argument("-o", "--output", required=True)
     p.add_argument("--fps", type=int, default=25, help="frame rate (default 25, the environment's)")
-    p.add_argument("--width", type=int, default=640, help="width of one demonstration's picture")
-    p.add_argument("--height", type=int, default=480)
+    _add_picture_size(p, "one demonstration's picture")
     p.add_argument(
         "--grid",
         type=_grid_columns,
@@ -455,12 +463,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("checkpoint", help="run folder, policy.pt or checkpoint.pt")
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--video", help=".mp4 or .gif")
+    _add_picture_size(p, "the video")
     p.add_argument("--seed", type=int, default=0)
 
     p = add("demo", cmd_demo, "the main job: plan an easy task with the quick preset and film it")
     p.add_argument("--env-id", default=DEMO_ENV)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/demo")
+    _add_picture_size(p, "the video")
     p.add_argument("--no-progress", action="store_true")
     return parser
 
