@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from types import SimpleNamespace
 
 import numpy as np
@@ -487,6 +488,11 @@ def test_impossible_option_settings_are_refused_with_the_reason(settings, messag
         PlannerConfig(**settings)
 
 
+@functools.cache
+def one_thread_plan(config: PlannerConfig):
+    return plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=1)
+
+
 @pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize(
     "config",
@@ -500,7 +506,7 @@ def test_impossible_option_settings_are_refused_with_the_reason(settings, messag
     ids=["spline", "icem+log+shrink", "icem+residual-until-arrival", "icem+transfer-horizon", "icem+log+mean"],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):
-    reference = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=1)
+    reference = one_thread_plan(config)  # planned once for both thread counts: at 1 the test repeats it
     demo = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=threads)
     np.testing.assert_array_equal(demo.actions, reference.actions)
     np.testing.assert_array_equal(demo.plan_sim_steps, reference.plan_sim_steps)
