@@ -84,9 +84,11 @@ def test_a_strip_of_stills_at_chosen_steps_and_a_labelled_grid_of_demonstrations
     assert np.abs(thirds[0] - thirds[2]).mean() > 1  # the episode moved between its first and last step
     with pytest.raises(ValueError, match=r"steps \[51\] are not in the demonstration of 50 steps"):
         frame_strip(demos[0], steps=(0, 51))
-    short = demos[1]
-    for name in ("actions", "states", "rewards", "success"):
-        setattr(short, name, getattr(short, name)[:2])
-    frames = comparison_frames([demos[0], short], width=64, height=48, columns=1)
-    assert len(frames) == 51 and frames[0].shape == (96, 64, 3)
-    np.testing.assert_array_equal(frames[10][48:], frames[50][48:])  # the short clip holds its last frame
+    # clips of 10 and 2 steps: every frame is software-rendered, a third of a second each
+    for demo, steps in zip(demos, (10, 2)):
+        for name in ("actions", "states", "rewards", "success"):
+            setattr(demo, name, getattr(demo, name)[:steps])
+    frames = comparison_frames(demos, width=64, height=48, columns=1)
+    assert len(frames) == 11 and frames[0].shape == (96, 64, 3)
+    np.testing.assert_array_equal(frames[2][48:], frames[10][48:])  # the short clip holds its last frame
+    assert np.abs(frames[2][:48].astype(int) - frames[10][:48]).mean() > 0  # while the long one moves on
