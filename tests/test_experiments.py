@@ -11,7 +11,8 @@ from dexterity.experiments.figures import AUTHORS_LABEL, EXPERIMENTS, run_experi
 from dexterity.planning import planner as planner_module
 
 TINY = {"budget": 1e-5, "seeds": 1, "episode_steps": 2, "planner_overrides": {"horizon": 2}, "eval_episodes": 1}
-TINY_RL = {**TINY, "rl_budget": 2e-5}  # 200 training steps of the paper's 10M
+# 50 training steps of the paper's 10M (HER learns from step 5): unlike the planners' budget, to tell them apart
+TINY_RL = {**TINY, "rl_budget": 5e-6}
 
 
 def methods_of(spec) -> list[str]:
@@ -29,8 +30,8 @@ def test_experiment_runs_end_to_end_and_resumes_without_redoing_runs(name, tmp_p
     assert all(len(r.seeds) == 1 and r.cost[0] > 0 for r in results)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["budget_fraction"] == 1e-5 and summary["figure"] == spec.figure
-    assert summary["rl_budget_fraction"] == (2e-5 if spec.learners else None)
-    assert all(r.cost == [200] for r in results if r.method in spec.learners)
+    assert summary["rl_budget_fraction"] == (5e-6 if spec.learners else None)
+    assert all(r.cost == [50] for r in results if r.method in spec.learners)
     assert len(summary["results"]) == len(results)
     assert (tmp_path / f"{name}.png").stat().st_size > 0
 
