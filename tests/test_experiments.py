@@ -56,7 +56,7 @@ def test_figures_given_one_runs_folder_plan_the_episodes_they_share_once(tmp_pat
         return plan(self, *args, **kwargs)
 
     monkeypatch.setattr(planner_module.Planner, "plan", counted)
-    tiny = {**TINY, "planner_overrides": {"horizon": 1}, "episode_steps": 1}  # one plan per episode
+    tiny = {**TINY_RL, "planner_overrides": {"horizon": 1}, "episode_steps": 1}  # one plan per episode
     two_hand = run_experiment("two-hand-tasks", tmp_path / "fig3", progress=False, runs=tmp_path / "runs", **tiny)
     assert len(calls) == 6 * 2  # six tasks, TOPDM and MPPI kappa 20
     calls.clear()
