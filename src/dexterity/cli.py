@@ -305,7 +305,7 @@ def _add_ray_option(p: argparse.ArgumentParser) -> None:
 
 
 def _add_picture_size(p: argparse.ArgumentParser, what: str) -> None:
-    """One pair of size options for every command that films: software rendering costs go with the pixels."""
+    """The size options of every command that films, named, defaulted and validated alike."""
     p.add_argument("--width", type=_positive_int, default=640, help=f"width of {what} in pixels (default 640)")
     p.add_argument("--height", type=_positive_int, default=480, help="height in pixels (default 480)")
 
