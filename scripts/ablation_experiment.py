@@ -24,6 +24,7 @@ import dexterity  # noqa: F401
 from dexterity.cluster import LOCAL
 from dexterity.evaluation import format_table, method_of, plot_summary, summarise
 from dexterity.files import atomic_write_bytes
+from dexterity.interrupts import exit_on_ctrl_c
 from dexterity.planning.config import preset
 from dexterity.planning.runs import Run, plan_runs
 from dexterity.provenance import library_versions, machine
@@ -69,7 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     def describe(demo) -> str:
         return f"{method_of(demo)} seed {demo.seed}: solved {demo.solved}, return {sum(demo.rewards):.2f}"
 
-    demos = plan_runs(runs, args.results, threads=1, ray=args.ray, describe=describe)
+    with exit_on_ctrl_c("ablation_experiment", args.results):
+        demos = plan_runs(runs, args.results, threads=1, ray=args.ray, describe=describe)
     label_of = {method_of(demo): label for demo, label in zip(demos, [*METHODS] * args.seeds)}
     rows = [dataclasses.replace(row, method=label_of[row.method]) for row in summarise(demos)]
     rows.sort(key=lambda row: list(METHODS).index(row.method))

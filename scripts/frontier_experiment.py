@@ -42,6 +42,7 @@ from dexterity.experiments.frontier import (
     summarise_folder,
 )
 from dexterity.experiments.paired import format_pairings, paired
+from dexterity.interrupts import exit_on_ctrl_c
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -108,17 +109,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.generalisation:
         args.tasks, args.per_50_steps = list(GENERALISATION_TASKS), True
     try:
-        points = run_frontier(
-            args.results,
-            args.tasks,
-            args.methods,
-            args.budgets,
-            range(args.first_seed, args.first_seed + args.seeds),
-            args.threads,
-            None if args.ray == "none" else args.ray,
-            plan=not args.summarise_only,
-            per_50_steps=args.per_50_steps,
-        )
+        with exit_on_ctrl_c("frontier_experiment", args.results):
+            points = run_frontier(
+                args.results,
+                args.tasks,
+                args.methods,
+                args.budgets,
+                range(args.first_seed, args.first_seed + args.seeds),
+                args.threads,
+                None if args.ray == "none" else args.ray,
+                plan=not args.summarise_only,
+                per_50_steps=args.per_50_steps,
+            )
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -31,6 +31,7 @@ from typing import Any
 
 import dexterity  # noqa: F401
 from dexterity.files import atomic_write_json, read_json_object
+from dexterity.interrupts import exit_on_ctrl_c
 from dexterity.overrides import parse_overrides
 from dexterity.provenance import library_versions, machine
 from dexterity.rl import PRESETS, td3_preset, train
@@ -200,14 +201,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     log.info("%d runs of %d steps each into %s", len(jobs), steps, args.results)
     earlier = earlier_wall_seconds(args.results)
     started = time.perf_counter()
-    if args.workers == 1:
-        for job in jobs:
-            run(job)
-            summarise(args, steps, [*earlier, time.perf_counter() - started])
-    else:
-        with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
-            for _ in pool.imap_unordered(run, jobs):
+    with exit_on_ctrl_c("penspin_experiment", args.results):
+        if args.workers == 1:
+            for job in jobs:
+                run(job)
                 summarise(args, steps, [*earlier, time.perf_counter() - started])
+        else:
+            with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
+                for _ in pool.imap_unordered(run, jobs):
+                    summarise(args, steps, [*earlier, time.perf_counter() - started])
     log.info("done: %s", args.results / "summary.json")
     return 0
 

@@ -19,6 +19,7 @@ import sys
 
 from dexterity.cluster import map_runs
 from dexterity.experiments.tail import BASE, format_tail_ends, format_tail_pairs, pair_tails, read_tails, replan_tail
+from dexterity.interrupts import exit_on_ctrl_c
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,9 +52,10 @@ def main(argv: list[str] | None = None) -> int:
             for s in sources[shard::shards]
             for arm in (BASE, *args.arms)
         ]
-        map_runs(replan_tail, jobs, args.threads, None if args.ray == "none" else args.ray,
-                 describe=lambda t: f"{t.source} from step {t.start}, {t.arm}: solved {t.solved}, tail return"
-                 f" {sum(t.rewards):.2f}", desc=f"{len(jobs)} tails")  # fmt: skip
+        with exit_on_ctrl_c("tail_experiment", args.results):
+            map_runs(replan_tail, jobs, args.threads, None if args.ray == "none" else args.ray,
+                     describe=lambda t: f"{t.source} from step {t.start}, {t.arm}: solved {t.solved}, tail return"
+                     f" {sum(t.rewards):.2f}", desc=f"{len(jobs)} tails")  # fmt: skip
     tails = read_tails(args.results)
     for arm in args.arms:
         print(format_tail_pairs(pair_tails(tails, arm), arm))

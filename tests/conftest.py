@@ -59,23 +59,26 @@ SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 
 
 @pytest.fixture
-def ctrl_c_at_step(monkeypatch) -> Callable[[int], contextlib.AbstractContextManager]:
+def ctrl_c_at_step(monkeypatch) -> Callable[..., contextlib.AbstractContextManager]:
     """``with ctrl_c_at_step(3): plan(...)``: planning is interrupted as by Ctrl-C when it reaches
-    control step 3 (a KeyboardInterrupt, which the block must raise), and plans normally after it."""
+    control step 3, and plans normally after it. The block must raise the KeyboardInterrupt, or the
+    ``escapes`` exception it makes of it (the CLI's SystemExit), which ``as caught`` holds after it."""
     from dexterity.planning.planner import Planner
 
     plan = Planner.plan
 
     @contextlib.contextmanager
-    def interrupted_at(step: int) -> Iterator[None]:
+    def interrupted_at(
+        step: int, escapes: type[BaseException] = KeyboardInterrupt
+    ) -> Iterator[pytest.ExceptionInfo[BaseException]]:
         def plan_until_step(self, snapshot, t):
             if t == step:
                 raise KeyboardInterrupt  # Ctrl-C in the middle of planning this step
             return plan(self, snapshot, t)
 
-        with monkeypatch.context() as patch, pytest.raises(KeyboardInterrupt):
+        with monkeypatch.context() as patch, pytest.raises(escapes) as caught:
             patch.setattr(Planner, "plan", plan_until_step)
-            yield
+            yield caught
 
     return interrupted_at
 

@@ -217,8 +217,21 @@ def cmd_demo(args: argparse.Namespace) -> None:
     print(f"\nvideo -> {video}")
 
 
+def _experiment_folder(args: argparse.Namespace) -> Path:
+    return Path(args.out or f"runs/experiments/{args.name}")
+
+
+def _experiment_saved_in(args: argparse.Namespace) -> str:
+    folder = _experiment_folder(args)
+    return str(folder) if args.runs is None else f"{folder} and {args.runs}"
+
+
+def _out_folder(args: argparse.Namespace) -> str:
+    return args.out
+
+
 def cmd_experiment(args: argparse.Namespace) -> None:
-    out = Path(args.out or f"runs/experiments/{args.name}")
+    out = _experiment_folder(args)
     overrides = parse_overrides(args.set)
     if args.estimate:
         _print_experiment_cost(args, overrides)
@@ -355,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=1, help="episodes, seeds seed..seed+episodes-1")
     p.add_argument("--episode-steps", type=int, default=None, help="default: the paper's (50 two-hand, 75, 250)")
     p.add_argument("--out", default="runs/plan", help="folder of demonstrations and checkpoints")
+    p.set_defaults(saved_in=_out_folder)
     p.add_argument(
         "--threads", type=int, default=0, help="simulation threads per episode (0: all cores; 1 or more with --ray)"
     )
@@ -370,6 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per method and task (default 3)")
     p.add_argument("--out", default=None, help="results folder (default runs/experiments/NAME)")
+    p.set_defaults(saved_in=_experiment_saved_in)
     p.add_argument(
         "--runs", default=None, metavar="DIR",
         help="planned episodes (default OUT/episodes); figures given one folder plan a shared episode once",
@@ -438,6 +453,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(handler=cmd_datasets_build)
     p.add_argument("sources", nargs="+", metavar="SOURCE", help="an SCDM checkout, or folders/files of trajectories")
     p.add_argument("--out", required=True, help="the datasets root (MINARI_DATASETS_PATH to load them)")
+    p.set_defaults(saved_in=_out_folder)
     p.add_argument("--author", help="Minari's author field (default for the authors' data: them)")
     p.add_argument("--author-email")
     p.add_argument("--code-permalink")
@@ -457,6 +473,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=None, help="environment steps (default: the preset's, 10M)")
     p.add_argument("--out", default="runs/td3", help="run folder; an unfinished run there is resumed")
+    p.set_defaults(saved_in=_out_folder)
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
 
     p = add("rollout-policy", cmd_rollout_policy, "run a trained policy, past the 250-step limit, optionally filmed")
@@ -470,6 +487,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-id", default=DEMO_ENV)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/demo")
+    p.set_defaults(saved_in=_out_folder)
     _add_picture_size(p, "the video")
     p.add_argument("--no-progress", action="store_true")
     return parser
@@ -524,10 +542,13 @@ def user_error(error: BaseException) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> None:
     import dexterity  # noqa: F401 - sets the GL backend and registers the ids first
+    from dexterity.interrupts import exit_on_ctrl_c
 
     args = build_parser().parse_args(argv)
+    saved_in = getattr(args, "saved_in", None)  # the default of every command that checkpoints
     try:
-        args.handler(args)
+        with exit_on_ctrl_c(f"dexterity {args.command}", None if saved_in is None else saved_in(args)):
+            args.handler(args)
     except BrokenPipeError:  # output piped into head and the like
         sys.stderr.close()
     except Exception as error:
