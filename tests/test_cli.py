@@ -415,7 +415,7 @@ def test_train_then_watch_the_policy_past_250_steps(tmp_path, scdm_data):
 
 BLOCK_BUDGET = [*TINY, "--set", "population=60", "--set", "elite_frac=0.05", "--episode-steps", "8", "--no-progress"]
 BLOCK_RUN = "BlockHandOver-v0_quick+elite_frac=0.05+horizon=2+iterations=2+population=60_seed0.npz"
-INTERRUPTED_PLAN = "dexterity plan: interrupted; the finished work is in {out}, and the same command resumes it"
+INTERRUPTED = "dexterity {command}: interrupted; the finished work is in {out}, and the same command resumes it"
 # `dexterity plan` with the planner held before step 4 until a signal ends the process: the run
 # cannot finish before the signal arrives, however fast or loaded the machine
 HELD_AT_STEP_4 = """
@@ -457,7 +457,7 @@ def test_ctrl_c_in_plan_leaves_a_checkpoint_that_resumes_to_the_uninterrupted_de
         main(["plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(tmp_path)])
     assert caught.value.code == 130  # 128 + SIGINT, as a shell reports a Ctrl-C'd command
     said = capsys.readouterr().err.strip().splitlines()[-1]
-    assert said == INTERRUPTED_PLAN.format(out=tmp_path)  # one line, no traceback, naming where to resume from
+    assert said == INTERRUPTED.format(command="plan", out=tmp_path)  # one line, no traceback, where to resume
     assert load_demonstration(tmp_path / BLOCK_RUN).steps == 3  # steps 0, 1 and 2
     main(["plan", "BlockHandOver-v0", *BLOCK_BUDGET, "--out", str(tmp_path)])
     same_steps(load_demonstration(tmp_path / BLOCK_RUN), uninterrupted_block)
@@ -505,7 +505,7 @@ def test_a_signalled_plan_resumes_to_the_uninterrupted_demonstration(uninterrupt
             process.communicate()
     if sig == "SIGINT":  # caught: the user is told in one line where the finished steps wait
         assert process.returncode == 130 and "Traceback" not in stderr, stderr
-        assert stderr.strip().splitlines()[-1] == INTERRUPTED_PLAN.format(out=tmp_path)
+        assert stderr.strip().splitlines()[-1] == INTERRUPTED.format(command="plan", out=tmp_path)
     else:  # nothing can catch a SIGKILL: the checkpoint on disk is all there is
         assert process.returncode == -signal.SIGKILL
     assert load_demonstration(checkpoint).steps == 4 < uninterrupted_block.steps == 8
@@ -535,8 +535,8 @@ def test_ctrl_c_in_any_command_is_one_line_naming_where_it_resumes_from_and_exit
     monkeypatch.setattr(cli, handler, ctrl_c)
     with pytest.raises(SystemExit) as caught:
         cli.main(argv)
-    resumes = "" if folder is None else f"; the finished work is in {folder}, and the same command resumes it"
-    assert caught.value.code == 130 and capsys.readouterr().err == f"dexterity {argv[0]}: interrupted{resumes}\n"
+    said = f"dexterity {argv[0]}: interrupted" if folder is None else INTERRUPTED.format(command=argv[0], out=folder)
+    assert caught.value.code == 130 and capsys.readouterr().err == said + "\n"
 
 
 def test_damaged_files_and_a_run_in_use_are_one_line_and_exit_2(planned, tmp_path, capsys):
