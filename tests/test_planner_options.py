@@ -233,6 +233,30 @@ def test_the_residual_counts_while_the_egg_is_passed_and_not_once_it_is_in_the_g
     assert not np.array_equal(_plans(arrived, residual_weight=0.5)[1], _plans(arrived)[1])
 
 
+def test_the_log_reward_counts_once_the_egg_is_in_the_goals_hand_and_not_while_it_is_passed():
+    passed, arrived = _passed_and_arrived()
+    for snapshot, counted in ((passed, False), (arrived, True)):
+        action, best = _plans(snapshot, log_reward_weight=0.5, log_reward_from_within=0.05)
+        same_action, same_best = _plans(snapshot, log_reward_weight=0.5 if counted else 0.0)
+        np.testing.assert_array_equal(action, same_action)
+        np.testing.assert_array_equal(best, same_best)
+    # within 2 cm the egg 3 cm away has not arrived: the log reward does not count yet, though it would
+    # change the scores
+    nearer, _ = _plans(arrived, log_reward_weight=0.5, log_reward_from_within=0.02)
+    np.testing.assert_array_equal(nearer, _plans(arrived)[0])
+    assert not np.array_equal(_plans(arrived, log_reward_weight=0.5)[1], _plans(arrived)[1])
+
+
+def test_the_log_reward_and_the_residual_keep_their_own_phases_when_both_are_gated():
+    passed, arrived = _passed_and_arrived()
+    both = {"log_reward_weight": 0.5, "log_reward_from_within": 0.05, **TRANSFER}
+    for snapshot, same in ((passed, {"horizon": 5, "residual_weight": 0.5}), (arrived, {"log_reward_weight": 0.5})):
+        action, best = _plans(snapshot, **both)
+        same_action, same_best = _plans(snapshot, **same)
+        np.testing.assert_array_equal(action, same_action)
+        np.testing.assert_array_equal(best, same_best)
+
+
 TRANSFER = {"residual_weight": 0.5, "residual_until_within": 0.05, "transfer_horizon": 5}
 
 
@@ -473,6 +497,8 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"residual_weight": -0.1}, "residual_weight must be non-negative"),
         ({"residual_weight": 0.02, "residual_until_within": -0.05}, "residual_until_within must be non-negative"),
         ({"residual_until_within": 0.05}, "needs residual_weight > 0"),
+        ({"log_reward_weight": 0.1, "log_reward_from_within": -0.05}, "log_reward_from_within must be non-negative"),
+        ({"log_reward_from_within": 0.05}, "needs log_reward_weight > 0"),
         ({"transfer_horizon": -1}, "transfer_horizon must be non-negative"),
         ({"transfer_horizon": 20, "residual_weight": 0.02}, "needs it above 0"),
         ({"transfer_horizon": 20, "knots": 4, **{"residual_weight": 0.02, "residual_until_within": 0.05}}, "knots 0"),
@@ -502,8 +528,16 @@ def one_thread_plan(config: PlannerConfig):
         preset("icem", horizon=3, population=100, iterations=2, residual_weight=0.02, residual_until_within=0.05),
         preset("icem", horizon=3, population=100, iterations=2, **{**TRANSFER, "transfer_horizon": 4}),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, elite_mean=True),
+        preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, log_reward_from_within=0.05),
     ],
-    ids=["spline", "icem+log+shrink", "icem+residual-until-arrival", "icem+transfer-horizon", "icem+log+mean"],
+    ids=[
+        "spline",
+        "icem+log+shrink",
+        "icem+residual-until-arrival",
+        "icem+transfer-horizon",
+        "icem+log+mean",
+        "icem+log-from-arrival",
+    ],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):
     reference = one_thread_plan(config)  # planned once for both thread counts: at 1 the test repeats it

@@ -127,6 +127,15 @@ class PlannerConfig:
     turn in the hand, which only 20-step plans have done here. Warm starts are cut or padded with
     fresh steps when the phase changes. One knot per step only (``knots`` 0). The nominal budget
     counts ``horizon``: the transfer's rollouts, longer or shorter, are recorded as simulated."""
+    log_reward_from_within: float = 0.0
+    """Metres. Above 0, the log reward counts only in plans made once every object is within this of
+    its goal position (in the goal's hand); the plans of the transfer score by the reward alone. The
+    converse of ``residual_until_within``: a 20-step plan scored by the reward alone passes the egg
+    turned as the authors' planner does (a median 0.15 rad at arrival), but with a dense term during
+    the transfer it keeps the egg in the first hand; once the object has arrived, the log reward's
+    10-step plans hold it within 1 cm for more steps than the reward's 20-step ones, which end the
+    thrown egg 1.4-5.5 cm from its goal on 8 of 10 seeds at 2 M. Stateless, like the residual's gate:
+    a dropped object takes the plans back to the reward alone."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
@@ -198,11 +207,15 @@ class PlannerConfig:
             problems.append(f"horizon_noise_growth must be non-negative, got {self.horizon_noise_growth}")
         if not 0.0 <= self.explore_frac <= 1.0:
             problems.append(f"explore_frac must lie in [0, 1], got {self.explore_frac}")
-        for name in ("log_reward_weight", "residual_weight", "residual_until_within"):
+        for name in ("log_reward_weight", "residual_weight", "residual_until_within", "log_reward_from_within"):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be non-negative, got {getattr(self, name)}")
         if self.residual_until_within and not self.residual_weight:
             problems.append("residual_until_within limits the residual to the transfer: it needs residual_weight > 0")
+        if self.log_reward_from_within and not self.log_reward_weight:
+            problems.append(
+                "log_reward_from_within limits the log reward to the goal's hand: it needs log_reward_weight > 0"
+            )
         if self.transfer_horizon < 0:
             problems.append(f"transfer_horizon must be non-negative, got {self.transfer_horizon}")
         elif self.transfer_horizon and not self.residual_until_within:
@@ -313,6 +326,7 @@ SAMPLE_EFFICIENCY = (
     "residual_weight",
     "residual_until_within",
     "transfer_horizon",
+    "log_reward_from_within",
     "patience",
     "stop_when_held",
     "budget_bank",

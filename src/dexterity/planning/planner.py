@@ -117,14 +117,9 @@ class Planner:
         self.previous_action = np.zeros(self.nu)  # the action executed last
         self.has_previous_action = False  # false until this episode has executed one
         self.bank = 0  # iterations saved by earlier plans (budget_bank)
-        if config.residual_until_within:
+        if config.residual_until_within or config.log_reward_from_within:
             self._qpos = state_slices(engine.task.model)["qpos"]
-            self._arrived_config = config.with_overrides(
-                residual_weight=0.0, residual_until_within=0.0, transfer_horizon=0
-            )
-            self._transfer_config = (
-                config.with_overrides(horizon=config.transfer_horizon) if config.transfer_horizon else config
-            )
+        self._phase_configs: dict[tuple, PlannerConfig] = {}  # the scoring configs of the phases, by their overrides
         self._scoring = config  # what the current plan's rollouts are scored by, over its horizon
 
     @property
@@ -192,14 +187,26 @@ class Planner:
         return action, stats
 
     def _scoring_config(self, snapshot: Snapshot) -> PlannerConfig:
-        """The configuration a plan from ``snapshot`` scores by, over its horizon: without the residual,
-        and over ``horizon``, once every object is within ``residual_until_within`` of its goal position;
-        before that, over ``transfer_horizon`` if set (``PlannerConfig.residual_until_within``)."""
-        within = self.config.residual_until_within
-        if not within:
-            return self.config
+        """The configuration a plan from ``snapshot`` scores by, over its horizon, by how far each object
+        is from its goal position. While some object is at least ``residual_until_within`` away the
+        residual counts, over ``transfer_horizon`` if set; once every object is within it, plans score
+        without the residual, over ``horizon``. The log reward counts only once every object is within
+        ``log_reward_from_within`` (``PlannerConfig.residual_until_within``, ``log_reward_from_within``)."""
+        config = self.config
+        if not (config.residual_until_within or config.log_reward_from_within):
+            return config
         distance, _ = self.engine.task.pose_errors(snapshot.state[self._qpos], snapshot.goal)
-        return self._transfer_config if np.any(distance >= within) else self._arrived_config
+        overrides: dict[str, object] = {}
+        if config.residual_until_within and not np.any(distance >= config.residual_until_within):
+            overrides.update(residual_weight=0.0, residual_until_within=0.0, transfer_horizon=0)
+        elif config.transfer_horizon:
+            overrides.update(horizon=config.transfer_horizon)
+        if config.log_reward_from_within and np.any(distance >= config.log_reward_from_within):
+            overrides.update(log_reward_weight=0.0, log_reward_from_within=0.0)
+        key = tuple(overrides.items())
+        if key not in self._phase_configs:
+            self._phase_configs[key] = config.with_overrides(**overrides)
+        return self._phase_configs[key]
 
     def _evaluate(
         self,
