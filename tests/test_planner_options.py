@@ -344,6 +344,37 @@ def test_kept_elites_start_the_next_plan_unperturbed_and_shifted():
     assert 0.15 < perturbed.mean() < 0.45  # the other rows are copies with sparse noise (f_n 0.3)
 
 
+@pytest.mark.parametrize("fill", ["fresh", "hold"])
+def test_a_shifted_sequence_holds_its_last_action_or_draws_a_fresh_one_at_the_step_it_brings_in(fill):
+    engine = ScriptedEngine(reward=lambda call, actions: -np.abs(actions - 0.5).sum(axis=(1, 2)))
+    p = planner(engine, iterations=3, keep_elites=3, shift_fill=fill)
+    p.plan(SNAPSHOT, 0)
+    elites = p.previous_elites.copy()
+    rng_state = p.rng.bit_generator.state
+    carried = p._initial_populations()[0][0]
+    p.rng.bit_generator.state = rng_state
+    fresh = np.clip(p.config.sigma_init * p.rng.standard_normal(carried.shape), -1.0, 1.0)  # the draw it starts from
+    np.testing.assert_array_equal(carried[:3, :-1], elites[:, 1:])  # the kept elites, shifted by one step
+    np.testing.assert_array_equal(carried[:3, -1], elites[:, -1] if fill == "hold" else fresh[:3, -1])
+    copies = carried[3:, -1]
+    if fill == "hold":  # the perturbed copies perturb the held step too, sparsely
+        parents = elites[np.resize(np.arange(3), len(carried))[3:], -1]
+        assert 0.15 < (~np.isclose(copies, parents)).mean() < 0.45
+    else:
+        np.testing.assert_array_equal(copies, fresh[3:, -1])
+
+
+def test_a_held_spline_repeats_the_old_curves_end_past_its_horizon():
+    engine = ScriptedEngine(reward=lambda call, actions: -np.abs(actions - 0.5).sum(axis=(1, 2)))
+    p = planner(engine, iterations=3, keep_elites=3, knots=3, interpolation="linear", shift_fill="hold")
+    p.plan(SNAPSHOT, 0)
+    elites = p.previous_elites.copy()
+    carried = p._initial_populations()[0][0]
+    for row, elite in zip(carried[:3], elites):
+        for u in range(NU):  # knots at steps 0, 1.5, 3 move to 1, 2.5 and 4, past the old end at 3
+            np.testing.assert_allclose(row[:, u], np.interp([1.0, 2.5, 4.0], [0.0, 1.5, 3.0], elite[:, u]))
+
+
 def _squared_distance(actions: np.ndarray) -> np.ndarray:
     """Per row: how far a sequence is from every action at 0.3, a smooth optimum."""
     return ((actions - 0.3) ** 2).sum(axis=(1, 2))
@@ -493,6 +524,8 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"keep_elites": 500}, "exceeds the elites"),
         ({"method": "mppi", "knots": 4}, "apply to TOPDM only"),
         ({"lookahead": -1}, "lookahead must be non-negative"),
+        ({"shift_fill": "zero"}, "shift_fill must be one of fresh, hold"),
+        ({"method": "mppi", "shift_fill": "hold"}, "apply to TOPDM only"),
         ({"log_reward_weight": -0.1}, "log_reward_weight must be non-negative"),
         ({"residual_weight": -0.1}, "residual_weight must be non-negative"),
         ({"residual_weight": 0.02, "residual_until_within": -0.05}, "residual_until_within must be non-negative"),
@@ -529,6 +562,7 @@ def one_thread_plan(config: PlannerConfig):
         preset("icem", horizon=3, population=100, iterations=2, **{**TRANSFER, "transfer_horizon": 4}),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, elite_mean=True),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, log_reward_from_within=0.05),
+        preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, shift_fill="hold"),
     ],
     ids=[
         "spline",
@@ -537,6 +571,7 @@ def one_thread_plan(config: PlannerConfig):
         "icem+transfer-horizon",
         "icem+log+mean",
         "icem+log-from-arrival",
+        "icem+log+hold",
     ],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):

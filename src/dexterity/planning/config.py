@@ -11,6 +11,7 @@ from dexterity.coupling import check_beta
 from dexterity.planning.sampling import INTERPOLATIONS
 
 SCHEDULES = ("linear", "constant")
+SHIFT_FILLS = ("fresh", "hold")
 METHODS = ("topdm", "mppi")
 
 
@@ -60,6 +61,14 @@ class PlannerConfig:
     """Decision variables per action dimension along the horizon (MuJoCo MPC splines); 0 = one per step."""
     interpolation: str = "linear"
     """How actions between knots are made: "zero" (hold), "linear", "cubic" (Hermite)."""
+    shift_fill: str = "fresh"
+    """What a warm-started sequence holds at the step its shift brings in past the old horizon:
+    "fresh", a new draw of scale sigma_i (the paper), or "hold", its own last action repeated (a
+    spline held past its last knot). A fresh draw is a random action that reaches the front of the
+    plan ``horizon`` plans later, refined only by their sparse perturbations and selection: with the
+    authors' 20,000-40,000 rollouts a step that selection is thorough, with a few hundred it is not,
+    and the hands are driven by barely selected draws. Holding makes the present action the default
+    future and leaves every change to the perturbations."""
     population_decay: float = 1.0
     """iCEM's gamma: iteration i rolls out N_t / gamma^i sequences (at least two per elite)."""
     keep_elites: int = 0
@@ -190,6 +199,8 @@ class PlannerConfig:
         problems = []
         if self.interpolation not in INTERPOLATIONS:
             problems.append(f"interpolation must be one of {', '.join(INTERPOLATIONS)}, got {self.interpolation!r}")
+        if self.shift_fill not in SHIFT_FILLS:
+            problems.append(f"shift_fill must be one of {', '.join(SHIFT_FILLS)}, got {self.shift_fill!r}")
         if self.knots < 0 or self.knots > self.horizon:
             problems.append(f"knots must lie in [0, horizon {self.horizon}] (0 = one per step), got {self.knots}")
         minimum_knots = {"zero": 1, "linear": 2, "cubic": 3}.get(self.interpolation, 1)
@@ -313,6 +324,7 @@ SAMPLE_EFFICIENCY = (
     "noise_exponent",
     "knots",
     "interpolation",
+    "shift_fill",
     "population_decay",
     "keep_elites",
     "elite_mean",

@@ -303,12 +303,19 @@ class Planner:
         knots they reach, ``(P, reached, nu)``, and which knots those are (the rest stay fresh).
 
         Plans of another horizon (the transfer's and the arrival's, one knot per step) are cut to this
-        plan's steps, or reach only as far as they planned.
+        plan's steps, or reach only as far as they planned. With ``shift_fill`` "hold" every knot is
+        reached: those past the old horizon repeat its end.
         """
+        everywhere = np.ones(self.knots, dtype=bool)
+        hold = self.config.shift_fill == "hold"
         if parents.shape[1] == self.knots:
-            return np.einsum("jk,pku->pju", self._shift, parents)[:, ~self._beyond], ~self._beyond
+            moved = np.einsum("jk,pku->pju", self._shift, parents)  # the curve is held past its end
+            return (moved, everywhere) if hold else (moved[:, ~self._beyond], ~self._beyond)
         reached = min(parents.shape[1] - 1, self.knots)
-        return parents[:, 1 : reached + 1], np.arange(self.knots) < reached
+        moved = parents[:, 1 : reached + 1]
+        if hold:
+            return np.concatenate([moved, np.repeat(moved[:, -1:], self.knots - reached, axis=1)], axis=1), everywhere
+        return moved, np.arange(self.knots) < reached
 
     def _topdm(self, snapshot: Snapshot, iterations: int, steps: int, long: int):
         """One control step's search, rolling out ``steps`` steps, ``long`` for the rows looked ahead."""
