@@ -220,31 +220,28 @@ def _passed_and_arrived() -> tuple[Snapshot, Snapshot]:
     return passed, Snapshot(state, passed.goal, 0)
 
 
-def test_the_residual_counts_while_the_egg_is_passed_and_not_once_it_is_in_the_goals_hand():
-    passed, arrived = _passed_and_arrived()
-    for snapshot, counted in ((passed, True), (arrived, False)):
-        action, best = _plans(snapshot, residual_weight=0.5, residual_until_within=0.05)
-        same_action, same_best = _plans(snapshot, residual_weight=0.5 if counted else 0.0)
-        np.testing.assert_array_equal(action, same_action)
-        np.testing.assert_array_equal(best, same_best)
-    # within 2 cm the egg 3 cm away has not arrived: the residual still counts, and changes the scores
-    farther, _ = _plans(arrived, residual_weight=0.5, residual_until_within=0.02)
-    np.testing.assert_array_equal(farther, _plans(arrived, residual_weight=0.5)[0])
-    assert not np.array_equal(_plans(arrived, residual_weight=0.5)[1], _plans(arrived)[1])
+GATES = {
+    "residual-while-passed": ("residual_weight", "residual_until_within", True),
+    "log-reward-once-arrived": ("log_reward_weight", "log_reward_from_within", False),
+}
 
 
-def test_the_log_reward_counts_once_the_egg_is_in_the_goals_hand_and_not_while_it_is_passed():
+@pytest.mark.parametrize(("weight", "gate", "while_passed"), GATES.values(), ids=GATES)
+def test_a_gated_score_term_counts_in_its_phase_only(weight, gate, while_passed):
     passed, arrived = _passed_and_arrived()
-    for snapshot, counted in ((passed, False), (arrived, True)):
-        action, best = _plans(snapshot, log_reward_weight=0.5, log_reward_from_within=0.05)
-        same_action, same_best = _plans(snapshot, log_reward_weight=0.5 if counted else 0.0)
+    for snapshot, counted in ((passed, while_passed), (arrived, not while_passed)):
+        action, best = _plans(snapshot, **{weight: 0.5, gate: 0.05})
+        same_action, same_best = _plans(snapshot, **{weight: 0.5 if counted else 0.0})
         np.testing.assert_array_equal(action, same_action)
         np.testing.assert_array_equal(best, same_best)
-    # within 2 cm the egg 3 cm away has not arrived: the log reward does not count yet, though it would
-    # change the scores
-    nearer, _ = _plans(arrived, log_reward_weight=0.5, log_reward_from_within=0.02)
-    np.testing.assert_array_equal(nearer, _plans(arrived)[0])
-    assert not np.array_equal(_plans(arrived, log_reward_weight=0.5)[1], _plans(arrived)[1])
+    # within 2 cm the egg 3 cm away has not arrived: it is planned as a passed egg, and the term
+    # would change its scores
+    tighter, _ = _plans(arrived, **{weight: 0.5, gate: 0.02})
+    np.testing.assert_array_equal(tighter, _plans(arrived, **{weight: 0.5 if while_passed else 0.0})[0])
+    assert not np.array_equal(_plans(arrived, **{weight: 0.5})[1], _plans(arrived)[1])
+
+
+TRANSFER = {"residual_weight": 0.5, "residual_until_within": 0.05, "transfer_horizon": 5}
 
 
 def test_the_log_reward_and_the_residual_keep_their_own_phases_when_both_are_gated():
@@ -255,9 +252,6 @@ def test_the_log_reward_and_the_residual_keep_their_own_phases_when_both_are_gat
         same_action, same_best = _plans(snapshot, **same)
         np.testing.assert_array_equal(action, same_action)
         np.testing.assert_array_equal(best, same_best)
-
-
-TRANSFER = {"residual_weight": 0.5, "residual_until_within": 0.05, "transfer_horizon": 5}
 
 
 def test_the_transfer_is_planned_over_its_own_horizon_and_the_arrival_over_the_shorter_one():
