@@ -139,6 +139,31 @@ def test_log_rewards_rank_far_rollouts_by_their_distance_and_add_exactly_the_wei
     assert scores(rewards, success, diverged, preset("paper", horizon=3, log_reward_weight=0.1))[1] == -np.inf
 
 
+def test_the_final_success_weight_adds_exactly_the_last_steps_success_and_reranks_a_late_loss():
+    # over a 10-step horizon ending at the episode's last step: one rollout succeeds at steps 0-8 and
+    # loses the goal at the last, the other succeeds at the last step only
+    success = np.zeros((2, 10))
+    success[0, :9], success[1, 9] = 1.0, 1.0
+    rewards, live = np.full((2, 10), 0.5), np.zeros(2, dtype=bool)
+    paper = scores(rewards, success, live, preset("paper", horizon=10), final_column=9)
+    np.testing.assert_allclose(paper, [5 + 9, 5 + 1])  # the paper's score prefers the late loss
+    config = preset("paper", horizon=10, final_success_weight=10.0)
+    np.testing.assert_allclose(scores(rewards, success, live, config, final_column=9), [14, 6 + 10])
+    # the weight counts the step named as the episode's last, and nothing while it lies past the horizon
+    np.testing.assert_allclose(scores(rewards, success, live, config, final_column=5), [14 + 10, 6])
+    np.testing.assert_allclose(scores(rewards, success, live, config, final_column=10), [14, 6])
+    np.testing.assert_allclose(scores(rewards, success, live, config), [14, 6])
+
+
+@pytest.mark.parametrize(("t", "extra"), [(0, 0.0), (5, 0.0), (6, 3.0), (9, 3.0)])
+def test_a_plan_adds_the_final_success_weight_only_once_its_horizon_reaches_the_episodes_end(t, extra):
+    # 4-step plans in a 10-step episode, every rollout succeeding at every step: the plan at step 6
+    # is the first whose horizon holds step 9
+    p = planner(ScriptedEngine(success=1.0), iterations=2, final_success_weight=3.0)
+    _, stats = p.plan(SNAPSHOT, t)
+    assert stats.best_scores[-1] == pytest.approx(4 + extra)  # the success bonus of its 4 steps, and the weight
+
+
 def test_log_rewards_refuse_rewards_that_have_no_log():
     rewards = np.array([[0.5, -1.0, 0.5]])
     with pytest.raises(ValueError, match="needs non-negative rewards .* reach -1"):
@@ -519,6 +544,8 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"method": "mppi", "knots": 4}, "apply to TOPDM only"),
         ({"lookahead": -1}, "lookahead must be non-negative"),
         ({"shift_fill": "zero"}, "shift_fill must be one of fresh, hold"),
+        ({"final_success_weight": -1.0}, "final_success_weight must be non-negative"),
+        ({"method": "mppi", "final_success_weight": 10.0}, "apply to TOPDM only"),
         ({"method": "mppi", "shift_fill": "hold"}, "apply to TOPDM only"),
         ({"log_reward_weight": -0.1}, "log_reward_weight must be non-negative"),
         ({"residual_weight": -0.1}, "residual_weight must be non-negative"),
@@ -557,6 +584,7 @@ def one_thread_plan(config: PlannerConfig):
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, elite_mean=True),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, log_reward_from_within=0.05),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, shift_fill="hold"),
+        preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, final_success_weight=10.0),
     ],
     ids=[
         "spline",
@@ -566,6 +594,7 @@ def one_thread_plan(config: PlannerConfig):
         "icem+log+mean",
         "icem+log-from-arrival",
         "icem+log+hold",
+        "icem+log+final-success",
     ],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):

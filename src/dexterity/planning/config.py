@@ -145,6 +145,13 @@ class PlannerConfig:
     10-step plans hold it within 1 cm for more steps than the reward's 20-step ones, which end the
     thrown egg 1.4-5.5 cm from its goal on 8 of 10 seeds at 2 M. Stateless, like the residual's gate:
     a dropped object takes the plans back to the reward alone."""
+    final_success_weight: float = 0.0
+    """Adds this times a rollout's success at the episode's last step, once the plan's horizon reaches
+    it, to the rollout's score. An episode is solved by its last step alone, but the paper's score
+    weighs every step of the horizon alike, so a plan near the end that keeps the object in the goal
+    until the step before the last outscores one that succeeds at the last: three of the 16 episodes
+    `icem+horizon=20` leaves unsolved at 2 M were in the goal for 11-17 steps and out of it only at
+    the last 1-3."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
@@ -218,7 +225,13 @@ class PlannerConfig:
             problems.append(f"horizon_noise_growth must be non-negative, got {self.horizon_noise_growth}")
         if not 0.0 <= self.explore_frac <= 1.0:
             problems.append(f"explore_frac must lie in [0, 1], got {self.explore_frac}")
-        for name in ("log_reward_weight", "residual_weight", "residual_until_within", "log_reward_from_within"):
+        for name in (
+            "log_reward_weight",
+            "residual_weight",
+            "residual_until_within",
+            "log_reward_from_within",
+            "final_success_weight",
+        ):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be non-negative, got {getattr(self, name)}")
         if self.residual_until_within and not self.residual_weight:
@@ -339,6 +352,7 @@ SAMPLE_EFFICIENCY = (
     "residual_until_within",
     "transfer_horizon",
     "log_reward_from_within",
+    "final_success_weight",
     "patience",
     "stop_when_held",
     "budget_bank",

@@ -56,12 +56,15 @@ def scores(
     config: PlannerConfig,
     terminated: np.ndarray | None = None,
     residuals: np.ndarray | None = None,
+    final_column: int | None = None,
 ) -> np.ndarray:
-    """``sum_j r_j s_j (+ sum_j success_j s_{tau-1-j}) (+ w sum_j log(r_j) s_j) (- w' sum_j residual_j s_j)``;
-    diverged rows score -inf.
+    """``sum_j r_j s_j (+ sum_j success_j s_{tau-1-j}) (+ w sum_j log(r_j) s_j) (- w' sum_j residual_j s_j)
+    (+ w'' success_final)``; diverged rows score -inf.
 
     With ``mask_after_termination``, a row's rewards after its first terminating step count 0.
     ``residuals`` (the task's, per row and step) are needed when ``residual_weight`` is on.
+    ``final_column``: the step of the rollouts that is the episode's last, for ``final_success_weight``
+    (none of them when it lies past the horizon).
     """
     weights = step_weights(rewards.shape[1], config.tau_scaler)
     if config.mask_after_termination and terminated is not None:
@@ -76,6 +79,8 @@ def scores(
         total = total - config.residual_weight * (np.where(diverged[:, None], 0.0, residuals) @ weights)
     if config.success_bonus:
         total = total + success @ weights[::-1]
+    if config.final_success_weight and final_column is not None and final_column < success.shape[1]:
+        total = total + config.final_success_weight * success[:, final_column]
     return np.where(diverged, -np.inf, total)
 
 
@@ -120,6 +125,7 @@ class Planner:
         if config.residual_until_within or config.log_reward_from_within:
             self._qpos = state_slices(engine.task.model)["qpos"]
         self._phase_configs: dict[tuple, PlannerConfig] = {}  # the scoring configs of the phases, by their overrides
+        self._final_column = episode_steps - 1  # the rollout step that is the episode's last, for the plan at t
         self._scoring = config  # what the current plan's rollouts are scored by, over its horizon
 
     @property
@@ -166,6 +172,7 @@ class Planner:
         self._rollout_seconds = 0.0
         self._simulated = 0
         iterations = self.config.iterations_at(t, self.episode_steps)
+        self._final_column = self.episode_steps - 1 - t
         self._scoring = self._scoring_config(snapshot)
         self._use_horizon(self._scoring)
         if self.config.method == "topdm":
@@ -225,7 +232,13 @@ class Planner:
         self._rollout_seconds += time.perf_counter() - start
         self._simulated += actions.shape[0] * actions.shape[1]
         row_scores = scores(
-            result.rewards, result.success, result.diverged, self._scoring, result.terminated, result.residuals
+            result.rewards,
+            result.success,
+            result.diverged,
+            self._scoring,
+            result.terminated,
+            result.residuals,
+            self._final_column,
         )
         return actions, row_scores, result.success
 
