@@ -394,6 +394,16 @@ def test_a_held_spline_repeats_the_old_curves_end_past_its_horizon():
             np.testing.assert_allclose(row[:, u], np.interp([1.0, 2.5, 4.0], [0.0, 1.5, 3.0], elite[:, u]))
 
 
+def test_held_warm_starts_from_a_plan_of_another_horizon_are_cut_or_padded_with_its_last_step():
+    p = planner(ScriptedEngine(), shift_fill="hold")  # 4-step plans
+    longer, shorter = np.arange(6.0).reshape(1, 6, 1), np.arange(3.0).reshape(1, 3, 1)
+    cut, known = p._shifted(np.repeat(longer, NU, axis=2))
+    np.testing.assert_array_equal(cut[0, :, 0], [1, 2, 3, 4])
+    padded, known_too = p._shifted(np.repeat(shorter, NU, axis=2))
+    np.testing.assert_array_equal(padded[0, :, 0], [1, 2, 2, 2])
+    assert known.all() and known_too.all()
+
+
 def _squared_distance(actions: np.ndarray) -> np.ndarray:
     """Per row: how far a sequence is from every action at 0.3, a smooth optimum."""
     return ((actions - 0.3) ** 2).sum(axis=(1, 2))

@@ -324,11 +324,10 @@ class Planner:
         if parents.shape[1] == self.knots:
             moved = np.einsum("jk,pku->pju", self._shift, parents)  # the curve is held past its end
             return (moved, everywhere) if hold else (moved[:, ~self._beyond], ~self._beyond)
+        if hold:  # each knot takes the parent's next step, and the steps past its end its last
+            return parents[:, np.minimum(np.arange(1, self.knots + 1), parents.shape[1] - 1)], everywhere
         reached = min(parents.shape[1] - 1, self.knots)
-        moved = parents[:, 1 : reached + 1]
-        if hold:
-            return np.concatenate([moved, np.repeat(moved[:, -1:], self.knots - reached, axis=1)], axis=1), everywhere
-        return moved, np.arange(self.knots) < reached
+        return parents[:, 1 : reached + 1], np.arange(self.knots) < reached
 
     def _topdm(self, snapshot: Snapshot, iterations: int, steps: int, long: int):
         """One control step's search, rolling out ``steps`` steps, ``long`` for the rows looked ahead."""
