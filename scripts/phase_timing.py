@@ -19,9 +19,10 @@ fails in.
 
     .venv/bin/python scripts/phase_timing.py --steps 'results/frontier/EggCatchUnderarm-v0_icem@0.5M_seed1.npz'
 
-prints one episode step by step instead: how far its object is from the goal and turned from it,
-the reward, and what the plan at that step expected (the best score over its horizon after the
-first and the last iteration), how many iterations it ran and what it simulated. A plan whose
+prints one episode step by step instead: how far its object is from the goal, how high above it
+(negative below: an object bounced or sagging in the palm swings in height) and how turned from
+it, the reward, and what the plan at that step expected (the best score over its horizon after
+the first and the last iteration), how many iterations it ran and what it simulated. A plan whose
 best score falls step after step while the object is still held foresaw losing it.
 
     .venv/bin/python scripts/phase_timing.py --plot results/frontier/phase-profiles.png \\
@@ -39,7 +40,14 @@ import sys
 import numpy as np
 
 from dexterity.data.convert import read_any_demonstration, read_episode_group
-from dexterity.experiments.frontier import OUTCOMES, axis_errors, outcome_counts, phase_costs, pose_errors
+from dexterity.experiments.frontier import (
+    OUTCOMES,
+    axis_errors,
+    heights_above_goal,
+    outcome_counts,
+    phase_costs,
+    pose_errors,
+)
 from dexterity.experiments.profiles import plot_pose_profiles
 
 
@@ -79,9 +87,11 @@ def print_steps(path: str) -> None:
     worst = np.argmax(rotations, axis=-1)[:, None]  # the twist and tilt columns are this object's
     twist, tilt = (np.take_along_axis(error, worst, axis=-1)[:, 0] for error in axis_errors(demo))
     distance, rotation = distances.max(axis=-1), rotations.max(axis=-1)
+    farthest = np.argmax(distances, axis=-1)[:, None]  # the height column is this object's
+    height = np.take_along_axis(heights_above_goal(demo), farthest, axis=-1)[:, 0]
     print(f"{path}: return {sum(demo.rewards):.2f}, solved {demo.solved}")
     print(
-        "step     cm    rad  twist   tilt  reward  success  plan's best score (first -> last iteration)"
+        "step     cm  dz cm    rad  twist   tilt  reward  success  plan's best score (first -> last iteration)"
         "  iterations  sim steps"
     )
     for t in range(len(demo.rewards)):
@@ -89,7 +99,7 @@ def print_steps(path: str) -> None:
         expected = f"{scores[0]:9.3f} -> {scores[-1]:9.3f}" if len(scores) else "-"
         simulated = demo.plan_sim_steps[t] if len(demo.plan_sim_steps) > t else "-"
         print(
-            f"{t:4d} {100 * distance[t]:6.1f} {rotation[t]:6.2f} {twist[t]:6.2f} {tilt[t]:6.2f}"
+            f"{t:4d} {100 * distance[t]:6.1f} {100 * height[t]:+6.1f} {rotation[t]:6.2f} {twist[t]:6.2f} {tilt[t]:6.2f}"
             f" {demo.rewards[t]:7.3f} {demo.success[t]:8.0f}"
             f"  {expected:>43s}  {len(scores):10d}  {simulated:>9}"
         )

@@ -350,8 +350,9 @@ def test_phase_timing_traces_an_episode_step_by_step(scdm_data, capsys, load_scr
     assert "solved False" in lines[0]
     steps = [line.split() for line in lines[2:]]
     assert [int(row[0]) for row in steps] == list(range(50))
-    # the last step as hand-computed from the spec above: 0.68 cm and 0.11 rad from the goal
-    assert steps[-1][1:3] == ["0.7", "0.11"]
+    # the last step as hand-computed from the spec above: 0.68 cm from the goal, 0.58 of them above
+    # it (the file's qpos, object position at indices 48-50, minus its goal), and 0.11 rad
+    assert steps[-1][1:4] == ["0.7", "+0.6", "0.11"]
     # the authors' N_i 40 schedule: about 2.5 N_i = 100 iterations at the first step (spec)
     assert steps[0][-2] == "100"
 

@@ -397,6 +397,16 @@ def pose_errors(demo: Demonstration, with_reset: bool = False) -> tuple[np.ndarr
     return _task(demo.env_id).pose_errors(*_qpos_and_goal(demo, with_reset))
 
 
+def heights_above_goal(demo: Demonstration) -> np.ndarray:
+    """Each step's height (metres) of every object above its goal position, ``(steps, objects)``,
+    negative below it: whether an object held near its goal misses it by sagging or bouncing in the
+    palm, or off to one side, where the distance alone cannot tell."""
+    from dexterity.envs.rewards import split_poses
+
+    qpos, goal = _qpos_and_goal(demo)
+    return split_poses(_task(demo.env_id).achieved_goal(qpos))[..., 2] - split_poses(goal)[..., 2]
+
+
 def axis_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
     """Each step's twist about and tilt of every object's own z axis from its goal's (radians,
     ``(steps, objects)`` each; :func:`~dexterity.envs.rotations.twist_and_tilt`)."""
