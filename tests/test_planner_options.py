@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dexterity.planning.config import PRESETS, SAMPLE_EFFICIENCY, PlannerConfig, preset, scaled_to_budget
-from dexterity.planning.planner import Planner, scores
+from dexterity.planning.planner import Planner, action_changes, scores
 from dexterity.planning.runner import plan_episode
 from dexterity.sim.rollout import RolloutResult
 from dexterity.sim.state import Snapshot
@@ -187,6 +187,51 @@ def test_a_pen_spin_plan_with_log_rewards_is_refused_with_the_reason():
     config = preset("quick", horizon=2, population=20, iterations=1, log_reward_weight=0.1)
     with pytest.raises(ValueError, match="needs non-negative rewards"):
         plan_episode("PenSpin-v0", config, seed=0, episode_steps=2, progress=False, nthread=1)
+
+
+def test_action_changes_are_the_squared_step_changes_from_the_action_executed_before():
+    actions = np.array([[[0.5, 0.0], [0.5, 0.3], [-0.5, 0.3]], [[1.0, 1.0], [1.0, 1.0], [0.0, 1.0]]])
+    previous, has_previous = np.array([[0.1, 0.1], [0.9, 0.9]]), np.array([True, False])
+    np.testing.assert_allclose(
+        action_changes(actions, previous, has_previous),
+        [[0.4**2 + 0.1**2, 0.3**2, 1.0**2], [0.0, 0.0, 1.0**2]],  # the episode's start compares with nothing
+    )
+
+
+def test_the_action_rate_subtracts_exactly_its_weighted_sum_and_ranks_the_steady_hold_first():
+    # two rollouts over 3 steps: one a little further from the goal but steady, one closer but jittering
+    rewards, success, live = np.array([[0.6] * 3, [0.62] * 3]), np.zeros((2, 3)), np.zeros(2, dtype=bool)
+    changes = np.array([[0.5] * 3, [10.0] * 3])
+    paper = scores(rewards, success, live, preset("paper", horizon=3))
+    assert paper[1] > paper[0]
+    config = preset("paper", horizon=3, action_rate_weight=0.01, tau_scaler=2.0)
+    weighted = scores(rewards, success, live, config, changes=changes)
+    step_weights = np.array([2.0, 4.0, 8.0])
+    np.testing.assert_allclose(weighted, rewards @ step_weights - 0.01 * changes @ step_weights)
+    assert weighted[0] > weighted[1]
+    with pytest.raises(ValueError, match="action_rate_weight needs the rollouts' action changes"):
+        scores(rewards, success, live, config)
+
+
+def test_a_plan_with_the_action_rate_scores_each_rollout_by_its_own_action_changes():
+    seen = []
+    engine = ScriptedEngine(reward=lambda call, actions: seen.append(actions.copy()) or 0.0)
+    p = planner(engine, iterations=2, action_rate_weight=0.5)
+    p.previous_action, p.has_previous_action = np.full(NU, 0.2), True
+    _, stats = p.plan(SNAPSHOT, 3)
+    rolled = np.concatenate(seen)  # every reward is 0: the best rollout is the steadiest one
+    steadiest = action_changes(rolled, np.full((len(rolled), NU), 0.2), np.ones(len(rolled), dtype=bool)).sum(1)
+    assert stats.best_scores[-1] == pytest.approx(-0.5 * steadiest.min())
+
+
+def test_the_action_rate_steadies_the_executed_actions_and_still_reaches_the_goal():
+    small = {"horizon": 3, "iterations": 2, "population": 40, "schedule": "constant", "elite_frac": 0.1}
+    free = closed_loop(preset("paper", **small), 0)
+    distance, success, steady = closed_loop(preset("paper", action_rate_weight=0.03, **small), 0)
+    assert np.square(np.diff(steady, axis=0)).sum() < 0.5 * np.square(np.diff(free[2], axis=0)).sum()
+    assert success == 1.0 and distance < 0.01
+    # weighed far above the reward, steadiness is all the plan keeps: the point mass never sets off
+    assert closed_loop(preset("paper", action_rate_weight=1.0, **small), 0)[0] > 3.0
 
 
 def test_residuals_subtract_exactly_their_weighted_sum_and_rank_the_turned_egg_below_the_placed_one():
@@ -571,6 +616,8 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"method": "mppi", "log_reward_weight": 0.1}, "apply to TOPDM only"),
         ({"method": "mppi", "lookahead": 5}, "apply to TOPDM only"),
         ({"method": "mppi", "elite_mean": True}, "apply to TOPDM only"),
+        ({"action_rate_weight": -0.01}, "action_rate_weight must be non-negative"),
+        ({"method": "mppi", "action_rate_weight": 0.01}, "apply to TOPDM only"),
     ],
 )
 def test_impossible_option_settings_are_refused_with_the_reason(settings, message):
@@ -595,6 +642,7 @@ def one_thread_plan(config: PlannerConfig):
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, log_reward_from_within=0.05),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, shift_fill="hold"),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, final_success_weight=10.0),
+        preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, action_rate_weight=0.01),
     ],
     ids=[
         "spline",
@@ -605,6 +653,7 @@ def one_thread_plan(config: PlannerConfig):
         "icem+log-from-arrival",
         "icem+log+hold",
         "icem+log+final-success",
+        "icem+log+action-rate",
     ],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):

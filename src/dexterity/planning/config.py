@@ -152,6 +152,16 @@ class PlannerConfig:
     until the step before the last outscores one that succeeds at the last: three of the 16 episodes
     `icem+horizon=20` leaves unsolved at 2 M were in the goal for 11-17 steps and out of it only at
     the last 1-3."""
+    action_rate_weight: float = 0.0
+    """Subtracts this times the sum over the horizon of each step's squared action change,
+    ``||a_s - a_{s-1}||^2`` over the action dimensions (from the action executed before the plan at
+    its first step), from a rollout's score: MuJoCo MPC's control-smoothness cost. The paper's score
+    has none, and its executed actions change by 0.3-0.4 per dimension every step (squared and
+    summed, a median 9-12 a step on the two-hand tasks), since each plan's best differs from the last's. After
+    a catch that jitter moves the egg: the catching palm's height changes 1.05 cm a step, the egg's
+    1.1 cm, and the two changes are correlated (0.54, `icem+horizon=20` at 2 M, ten seeds), so an
+    egg in the goal's 1 cm rarely stays there. A weight of 0.01 prices a switch of 10 at a tenth of
+    a step's reward."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
@@ -231,6 +241,7 @@ class PlannerConfig:
             "residual_until_within",
             "log_reward_from_within",
             "final_success_weight",
+            "action_rate_weight",
         ):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be non-negative, got {getattr(self, name)}")
@@ -353,6 +364,7 @@ SAMPLE_EFFICIENCY = (
     "transfer_horizon",
     "log_reward_from_within",
     "final_success_weight",
+    "action_rate_weight",
     "patience",
     "stop_when_held",
     "budget_bank",

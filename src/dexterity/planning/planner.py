@@ -57,14 +57,16 @@ def scores(
     terminated: np.ndarray | None = None,
     residuals: np.ndarray | None = None,
     final_column: int | None = None,
+    changes: np.ndarray | None = None,
 ) -> np.ndarray:
     """``sum_j r_j s_j (+ sum_j success_j s_{tau-1-j}) (+ w sum_j log(r_j) s_j) (- w' sum_j residual_j s_j)
-    (+ w'' success_final)``; diverged rows score -inf.
+    (+ w'' success_final) (- w_a sum_j change_j s_j)``; diverged rows score -inf.
 
     With ``mask_after_termination``, a row's rewards after its first terminating step count 0.
     ``residuals`` (the task's, per row and step) are needed when ``residual_weight`` is on.
     ``final_column``: the step of the rollouts that is the episode's last, for ``final_success_weight``
-    (none of them when it lies past the horizon).
+    (none of them when it lies past the horizon). ``changes`` (:func:`action_changes`) are needed when
+    ``action_rate_weight`` is on.
     """
     weights = step_weights(rewards.shape[1], config.tau_scaler)
     if config.mask_after_termination and terminated is not None:
@@ -77,11 +79,24 @@ def scores(
         if residuals is None:
             raise ValueError("residual_weight needs the rollouts' residuals (RolloutEngine.rollout(residuals=True))")
         total = total - config.residual_weight * (np.where(diverged[:, None], 0.0, residuals) @ weights)
+    if config.action_rate_weight:
+        if changes is None:
+            raise ValueError("action_rate_weight needs the rollouts' action changes (action_changes)")
+        total = total - config.action_rate_weight * (changes @ weights)
     if config.success_bonus:
         total = total + success @ weights[::-1]
     if config.final_success_weight and final_column is not None and final_column < success.shape[1]:
         total = total + config.final_success_weight * success[:, final_column]
     return np.where(diverged, -np.inf, total)
+
+
+def action_changes(actions: np.ndarray, previous: np.ndarray, has_previous: np.ndarray) -> np.ndarray:
+    """``||a_s - a_{s-1}||^2`` of each row and step of ``actions (N, tau, nu)``, ``(N, tau)``: the first
+    step's against the row's ``previous (N, nu)`` action, 0 where it has none (the episode's start)."""
+    before = np.concatenate([previous[:, None], actions[:, :-1]], axis=1)
+    changes = np.square(actions - before).sum(axis=2)
+    changes[:, 0] *= has_previous
+    return changes
 
 
 def log_rewards(rewards: np.ndarray, diverged: np.ndarray) -> np.ndarray:
@@ -239,6 +254,7 @@ class Planner:
             result.terminated,
             result.residuals,
             self._final_column,
+            action_changes(actions, previous, has_previous) if self._scoring.action_rate_weight else None,
         )
         return actions, row_scores, result.success
 
