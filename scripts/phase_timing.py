@@ -30,6 +30,13 @@ best score falls step after step while the object is still held foresaw losing i
 
 also draws every group's distance and rotation from the goal step by step (median and quartiles,
 a row per task): whether the object is turned while it is passed or only in the hand afterwards.
+
+    .venv/bin/python scripts/phase_timing.py --steadiness \\
+        'results/frontier/EggCatchUnderarm-v0_icem+horizon=20@2M_seed?.npz'
+
+prints instead, per group, how steady the goal's hand holds the object after it arrives: how much
+the object's height and the goal's palm's height change from one step to the next, how correlated
+the two changes are (an egg bounced by a jittering palm), and how much the executed action changes.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ from dexterity.experiments.frontier import (
     OUTCOMES,
     axis_errors,
     heights_above_goal,
+    hold_steadiness,
     outcome_counts,
     phase_costs,
     pose_errors,
@@ -105,15 +113,37 @@ def print_steps(path: str) -> None:
         )
 
 
+def print_steadiness(groups: list[str]) -> None:
+    """Per group, the median and quartiles over its episodes of :func:`hold_steadiness`'s medians."""
+    print(
+        f"{'group':60s} {'episodes':>8s} {'arrive':>6s}  object dz cm/step  palm dz cm/step  correlation"
+        "  action change/step"
+    )
+    for group in groups:
+        demos = read_episode_group(group)
+        held = [h for h in map(hold_steadiness, demos) if h is not None]
+        cm = {name: [100 * h[name] for h in held] for name in ("object_height_change", "palm_height_change")}
+        correlations = [h["correlation"] for h in held if h["correlation"] is not None]
+        print(
+            f"{group[-60:]:60s} {len(demos):8d} {len(held):6d}  {_quartiles(cm['object_height_change'], 2):>17s}"
+            f"  {_quartiles(cm['palm_height_change'], 2):>15s}  {_quartiles(correlations, 2):>11s}"
+            f"  {_quartiles([h['action_change'] for h in held], 1):>18s}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("groups", nargs="+", help="folders, files or quoted globs, one group each")
     parser.add_argument("--steps", action="store_true", help="trace each given episode step by step")
+    parser.add_argument("--steadiness", action="store_true", help="how steady the goal's hand holds each group")
     parser.add_argument("--plot", metavar="PNG", help="also draw each group's distance and rotation per step")
     args = parser.parse_args(argv)
     if args.steps:
         for path in args.groups:
             print_steps(path)
+        return 0
+    if args.steadiness:
+        print_steadiness(args.groups)
         return 0
     print(
         f"{'group':60s} {'episodes':>8s} {'arrive':>6s} {'succeed':>7s}  arrival step  first success  between"

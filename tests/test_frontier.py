@@ -14,7 +14,10 @@ from dexterity.experiments.frontier import (
     featured_table,
     format_points,
     frontier_runs,
+    goal_palm_heights,
+    hold_steadiness,
     markdown_points,
+    phase_costs,
     run_frontier,
     wilson_interval,
 )
@@ -355,6 +358,62 @@ def test_phase_timing_traces_an_episode_step_by_step(scdm_data, capsys, load_scr
     assert steps[-1][1:4] == ["0.7", "+0.6", "0.11"]
     # the authors' N_i 40 schedule: about 2.5 N_i = 100 iterations at the first step (spec)
     assert steps[0][-2] == "100"
+
+
+CATCH_FILE = "results/frontier/EggCatchUnderarm-v0_icem+horizon=20@2M_seed0.npz"
+
+
+def test_the_goals_palm_is_the_hand_the_spec_passes_the_object_to(scdm_data):
+    from pathlib import Path
+
+    from dexterity.data.convert import read_any_demonstration
+    from dexterity.data.demonstration import load_demonstration
+
+    # spec scenes: the hand-over's object starts on hand 1, the underarm catch's on hand 2
+    hand_over = read_any_demonstration(scdm_data / "prerun/EggHandOver-v0/success_1.npz")
+    heights, palm = goal_palm_heights(hand_over)
+    assert palm == "robot0:palm_2" and heights.shape == (50,)
+    catch = load_demonstration(Path(__file__).resolve().parents[1] / CATCH_FILE)
+    assert goal_palm_heights(catch)[1] == "robot0:palm"
+    # hand-over hands are fixed: the palm's height moves by rounding alone, too little to correlate with
+    held = hold_steadiness(hand_over)
+    assert held["palm_height_change"] < 1e-6 and held["correlation"] is None
+    arrival = phase_costs(hand_over)["arrived_at_step"]
+    actions = np.asarray(hand_over.actions)
+    by_hand = [sum((actions[t + 1, i] - actions[t, i]) ** 2 for i in range(40)) for t in range(arrival, 49)]
+    assert held["action_change"] == pytest.approx(np.median(by_hand))
+
+
+def test_a_hold_frozen_at_arrival_is_perfectly_steady():
+    import dataclasses
+    from pathlib import Path
+
+    from dexterity.data.demonstration import load_demonstration
+
+    catch = load_demonstration(Path(__file__).resolve().parents[1] / CATCH_FILE)
+    moving = hold_steadiness(catch)
+    assert moving["palm_height_change"] > 0.005 and moving["object_height_change"] > 0.005  # ~1 cm a step
+    arrival = phase_costs(catch)["arrived_at_step"]
+    frozen = dataclasses.replace(
+        catch,
+        states=[*catch.states[:arrival], *[catch.states[arrival]] * (50 - arrival)],
+        actions=[*catch.actions[:arrival], *[catch.actions[arrival]] * (50 - arrival)],
+    )
+    assert hold_steadiness(frozen) == {
+        "object_height_change": 0.0,
+        "palm_height_change": 0.0,
+        "correlation": None,
+        "action_change": 0.0,
+    }
+    never = dataclasses.replace(catch, states=[catch.initial_state] * 50)  # the egg never leaves the thrower
+    assert hold_steadiness(never) is None
+
+
+def test_phase_timing_tells_how_steady_each_group_holds(scdm_data, capsys, load_script):
+    script = load_script("phase_timing")
+    assert script.main(["--steadiness", str(scdm_data / "prerun/EggHandOver-v0")]) == 0
+    row = capsys.readouterr().out.splitlines()[1].split()
+    assert row[1:3] == ["54", "54"] and row[-3] == "-"  # every file arrives; a fixed palm correlates with nothing
 
 
 def test_a_run_that_an_interrupted_call_finished_joins_the_summary_of_the_next_call(tmp_path):

@@ -407,6 +407,55 @@ def heights_above_goal(demo: Demonstration) -> np.ndarray:
     return split_poses(_task(demo.env_id).achieved_goal(qpos))[..., 2] - split_poses(goal)[..., 2]
 
 
+def goal_palm_heights(demo: Demonstration) -> tuple[np.ndarray, str]:
+    """Each step's height (metres) of the palm of the goal's hand, the one nearest the (first)
+    object's goal position at the reset, and that palm's body name: what a held object rides on."""
+    import mujoco
+
+    from dexterity.envs.rewards import split_poses
+    from dexterity.sim.state import state_slices
+
+    model = _task(demo.env_id).model
+    data = mujoco.MjData(model)
+    palms = [i for i in range(model.nbody) if model.body(i).name.split(":")[-1].startswith("palm")]
+    qpos = state_slices(model)["qpos"]
+
+    def positions(state: np.ndarray) -> np.ndarray:
+        data.qpos[:] = state[qpos]
+        mujoco.mj_kinematics(model, data)
+        return data.xpos[palms].copy()
+
+    goal = split_poses(demo.goal)[0, :3]
+    nearest = int(np.argmin(np.linalg.norm(positions(np.asarray(demo.initial_state)) - goal, axis=1)))
+    heights = np.array([positions(np.asarray(state))[nearest, 2] for state in demo.states])
+    return heights, model.body(palms[nearest]).name
+
+
+def hold_steadiness(demo: Demonstration) -> dict[str, float | None] | None:
+    """How steady the goal's hand holds the object from its arrival (every object within
+    :data:`NEAR_GOAL`) on: medians over those steps of the change from one step to the next of the
+    objects' height, of the goal's palm's height (:func:`goal_palm_heights`, metres) and of the
+    executed action (squared and summed over its dimensions), and the correlation of the objects'
+    and the palm's height changes: whether an object bounced in the palm is moved by the palm (None
+    where either moves less than a micrometre a step, as a fixed hand's palm does). None for an
+    episode that arrives less than three steps before its end.
+    """
+    distance, _ = pose_errors(demo)
+    arrived = np.flatnonzero(np.all(distance < NEAR_GOAL, axis=-1))
+    if not len(arrived) or arrived[0] > len(distance) - 3:
+        return None
+    start = int(arrived[0])
+    objects = np.diff(heights_above_goal(demo)[start:], axis=0).mean(axis=-1)
+    palm = np.diff(goal_palm_heights(demo)[0][start:])
+    moving = min(objects.std(), palm.std()) > 1e-6
+    return {
+        "object_height_change": float(np.median(np.abs(objects))),
+        "palm_height_change": float(np.median(np.abs(palm))),
+        "correlation": float(np.corrcoef(objects, palm)[0, 1]) if moving else None,
+        "action_change": float(np.median(np.square(np.diff(np.asarray(demo.actions)[start:], axis=0)).sum(axis=1))),
+    }
+
+
 def axis_errors(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
     """Each step's twist about and tilt of every object's own z axis from its goal's (radians,
     ``(steps, objects)`` each; :func:`~dexterity.envs.rotations.twist_and_tilt`)."""
