@@ -378,7 +378,7 @@ def test_the_goals_palm_is_the_hand_the_spec_passes_the_object_to(scdm_data):
     # hand-over hands are fixed: the palm's height moves by rounding alone, too little to correlate with
     held = hold_steadiness(hand_over)
     assert held["palm_height_change"] < 1e-6 and held["correlation"] is None
-    arrival = phase_costs(hand_over)["arrived_at_step"]
+    arrival = phase_costs(hand_over)["arrived_at_step"]  # success_1 keeps the egg near its goal from then on
     actions = np.asarray(hand_over.actions)
     by_hand = [sum((actions[t + 1, i] - actions[t, i]) ** 2 for i in range(40)) for t in range(arrival, 49)]
     assert held["action_change"] == pytest.approx(np.median(by_hand))
@@ -407,6 +407,11 @@ def test_a_hold_frozen_at_arrival_is_perfectly_steady():
     }
     never = dataclasses.replace(catch, states=[catch.initial_state] * 50)  # the egg never leaves the thrower
     assert hold_steadiness(never) is None
+    # an egg dropped after two steps near the goal counts those two steps only, not the floor's stillness
+    dropped = dataclasses.replace(
+        catch, states=[*catch.states[: arrival + 3], *[catch.initial_state] * (47 - arrival)]
+    )
+    assert hold_steadiness(dropped)["object_height_change"] > 0.005
 
 
 def test_phase_timing_tells_how_steady_each_group_holds(scdm_data, capsys, load_script):

@@ -432,27 +432,29 @@ def goal_palm_heights(demo: Demonstration) -> tuple[np.ndarray, str]:
 
 
 def hold_steadiness(demo: Demonstration) -> dict[str, float | None] | None:
-    """How steady the goal's hand holds the object from its arrival (every object within
-    :data:`NEAR_GOAL`) on: medians over those steps of the change from one step to the next of the
-    objects' height, of the goal's palm's height (:func:`goal_palm_heights`, metres) and of the
+    """How steady the goal's hand holds the object while it is near the goal: over the pairs of
+    consecutive steps with every object within :data:`NEAR_GOAL` of its goal (a dropped object lying
+    still on the floor would look steady), the medians of the change from one step to the next of
+    the objects' height, of the goal's palm's height (:func:`goal_palm_heights`, metres) and of the
     executed action (squared and summed over its dimensions), and the correlation of the objects'
     and the palm's height changes: whether an object bounced in the palm is moved by the palm (None
     where either moves less than a micrometre a step, as a fixed hand's palm does). None for an
-    episode that arrives less than three steps before its end.
+    episode with fewer than two such pairs.
     """
     distance, _ = pose_errors(demo)
-    arrived = np.flatnonzero(np.all(distance < NEAR_GOAL, axis=-1))
-    if not len(arrived) or arrived[0] > len(distance) - 3:
+    near = np.all(distance < NEAR_GOAL, axis=-1)
+    pairs = near[:-1] & near[1:]  # step t to t + 1, both near the goal
+    if pairs.sum() < 2:
         return None
-    start = int(arrived[0])
-    objects = np.diff(heights_above_goal(demo)[start:], axis=0).mean(axis=-1)
-    palm = np.diff(goal_palm_heights(demo)[0][start:])
+    objects = np.diff(heights_above_goal(demo), axis=0).mean(axis=-1)[pairs]
+    palm = np.diff(goal_palm_heights(demo)[0])[pairs]
+    actions = np.square(np.diff(np.asarray(demo.actions), axis=0)).sum(axis=1)[pairs]
     moving = min(objects.std(), palm.std()) > 1e-6
     return {
         "object_height_change": float(np.median(np.abs(objects))),
         "palm_height_change": float(np.median(np.abs(palm))),
         "correlation": float(np.corrcoef(objects, palm)[0, 1]) if moving else None,
-        "action_change": float(np.median(np.square(np.diff(np.asarray(demo.actions)[start:], axis=0)).sum(axis=1))),
+        "action_change": float(np.median(actions)),
     }
 
 

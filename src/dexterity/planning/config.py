@@ -158,9 +158,9 @@ class PlannerConfig:
     its first step), from a rollout's score: MuJoCo MPC's control-smoothness cost. The paper's score
     has none, and its executed actions change by 0.3-0.4 per dimension every step (squared and
     summed, a median 9-12 a step on the two-hand tasks), since each plan's best differs from the last's. After
-    a catch that jitter moves the egg: the catching palm's height changes 1.05 cm a step, the egg's
-    1.1 cm, and the two changes are correlated (0.54, `icem+horizon=20` at 2 M, ten seeds), so an
-    egg in the goal's 1 cm rarely stays there. A weight of 0.01 prices a switch of 10 at a tenth of
+    a catch that jitter moves the egg: while it is near its goal the catching palm's height changes
+    1.02 cm a step, the egg's 1.08 cm, and the two changes are correlated (0.68; medians over
+    `icem+horizon=20`'s ten seeds at 2 M), so an egg in the goal's 1 cm rarely stays there. A weight of 0.01 prices a switch of 10 at a tenth of
     a step's reward."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
