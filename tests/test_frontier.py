@@ -408,9 +408,7 @@ def test_a_hold_frozen_at_arrival_is_perfectly_steady():
     never = dataclasses.replace(catch, states=[catch.initial_state] * 50)  # the egg never leaves the thrower
     assert hold_steadiness(never) is None
     # an egg dropped after two steps near the goal counts those two steps only, not the floor's stillness
-    dropped = dataclasses.replace(
-        catch, states=[*catch.states[: arrival + 3], *[catch.initial_state] * (47 - arrival)]
-    )
+    dropped = dataclasses.replace(catch, states=[*catch.states[: arrival + 3], *[catch.initial_state] * (47 - arrival)])
     assert hold_steadiness(dropped)["object_height_change"] > 0.005
 
 

@@ -234,6 +234,37 @@ def test_the_action_rate_steadies_the_executed_actions_and_still_reaches_the_goa
     assert closed_loop(preset("paper", action_rate_weight=1.0, **small), 0)[0] > 3.0
 
 
+def test_the_base_actuators_are_the_specs_moving_base_commands():
+    from dexterity.envs.registry import make_planning_env
+
+    # spec: 52 actions for moving hands, [40:46] hand 2's base and [46:52] hand 1's; none for fixed hands
+    np.testing.assert_array_equal(make_planning_env("EggCatchUnderarm-v0").task.base_actuators, np.arange(40, 52))
+    assert make_planning_env("EggHandOver-v0").task.base_actuators.size == 0
+
+
+def test_an_action_rate_on_the_bases_counts_only_their_commands():
+    seen = []
+    engine = ScriptedEngine(reward=lambda call, actions: seen.append(actions.copy()) or 0.0)
+    engine.task.base_actuators = np.array([2])
+    p = planner(engine, iterations=2, action_rate_weight=0.5, action_rate_dims="bases")
+    _, stats = p.plan(SNAPSHOT, 0)
+    rolled = np.concatenate(seen)[..., 2:]
+    steadiest = action_changes(rolled, np.zeros((len(rolled), 1)), np.zeros(len(rolled), dtype=bool)).sum(1)
+    assert stats.best_scores[-1] == pytest.approx(-0.5 * steadiest.min())
+    with pytest.raises(ValueError, match="has no hand bases"):
+        planner(ScriptedEngine(), action_rate_weight=0.5, action_rate_dims="bases")
+
+
+def test_an_action_rate_on_the_bases_leaves_fixed_hand_plans_as_they_were():
+    config = preset("icem", log_reward_weight=0.1, horizon=2, population=100, iterations=2)
+    rated = config.with_overrides(action_rate_weight=0.1, action_rate_dims="bases")
+    for env_id, same in (("EggHandOver-v0", True), ("EggCatchUnderarm-v0", False)):
+        plain, steadied = (
+            plan_episode(env_id, c, seed=0, episode_steps=4, progress=False, nthread=1) for c in (config, rated)
+        )
+        assert np.array_equal(plain.actions, steadied.actions) is same, env_id
+
+
 def test_residuals_subtract_exactly_their_weighted_sum_and_rank_the_turned_egg_below_the_placed_one():
     # a caught egg held 3 steps: in place but turned 1.5 rad, or 3 cm out and turned 0.2 rad
     d_pos, d_rot = np.array([[0.0] * 3, [0.03] * 3]), np.array([[1.5] * 3, [0.2] * 3])
@@ -618,6 +649,8 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"method": "mppi", "elite_mean": True}, "apply to TOPDM only"),
         ({"action_rate_weight": -0.01}, "action_rate_weight must be non-negative"),
         ({"method": "mppi", "action_rate_weight": 0.01}, "apply to TOPDM only"),
+        ({"action_rate_weight": 0.01, "action_rate_dims": "fingers"}, "action_rate_dims must be one of all, bases"),
+        ({"action_rate_dims": "bases"}, "it needs action_rate_weight > 0"),
     ],
 )
 def test_impossible_option_settings_are_refused_with_the_reason(settings, message):

@@ -14,9 +14,9 @@ import numpy as np
 
 from dexterity.envs.actions import ControlMap
 from dexterity.envs.families import FAMILIES, Family
-from dexterity.envs.names import HAND_PREFIX, OBJECT, TARGET, free_joint, hand_suffix, site
+from dexterity.envs.names import HAND_PREFIX, OBJECT, TARGET, free_joint, hand_actuator, hand_suffix, site
 from dexterity.envs.rewards import REWARD_TYPES, PoseReward, pen_spin_reward, pose_distances
-from dexterity.envs.scenes import OBJECTS, build_model
+from dexterity.envs.scenes import BASE_AXES, OBJECTS, build_model
 
 N_SUBSTEPS = 20  # physics steps per environment step (dt = 0.04 s)
 SETTLE_STEPS = 10
@@ -107,6 +107,9 @@ class Task:
         self._observation_index = self._build_observation_index()
         self.observation_size = len(self._observation_index)
         self.controls = ControlMap(model)
+        # the action dimensions that command moving hand bases (none for fixed hands)
+        bases = {hand_actuator(axis.name, h) for h in range(self.n_hands) for axis in BASE_AXES}
+        self.base_actuators = np.array([i for i in range(model.nu) if model.actuator(i).name in bases], dtype=int)
         if family.has_goal:
             self.pose_reward = PoseReward(
                 self.spec.reward_type, family.pos_weight, family.reward_scale, floor_z=family.floor_z_dropped

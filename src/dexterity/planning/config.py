@@ -12,6 +12,7 @@ from dexterity.planning.sampling import INTERPOLATIONS
 
 SCHEDULES = ("linear", "constant")
 SHIFT_FILLS = ("fresh", "hold")
+ACTION_RATE_DIMS = ("all", "bases")
 METHODS = ("topdm", "mppi")
 
 
@@ -157,11 +158,17 @@ class PlannerConfig:
     ``||a_s - a_{s-1}||^2`` over the action dimensions (from the action executed before the plan at
     its first step), from a rollout's score: MuJoCo MPC's control-smoothness cost. The paper's score
     has none, and its executed actions change by 0.3-0.4 per dimension every step (squared and
-    summed, a median 9-12 a step on the two-hand tasks), since each plan's best differs from the last's. After
-    a catch that jitter moves the egg: while it is near its goal the catching palm's height changes
-    1.02 cm a step, the egg's 1.08 cm, and the two changes are correlated (0.68; medians over
-    `icem+horizon=20`'s ten seeds at 2 M), so an egg in the goal's 1 cm rarely stays there. A weight of 0.01 prices a switch of 10 at a tenth of
-    a step's reward."""
+    summed, a median 9-12 a step on the two-hand tasks), since each plan's best differs from the
+    last's. After a catch that jitter moves the egg: while it is near its goal the catching palm's
+    height changes 1.02 cm a step, the egg's 1.08 cm, and the two changes are correlated (0.68;
+    medians over `icem+horizon=20`'s ten seeds at 2 M), so an egg in the goal's 1 cm rarely stays
+    there. A weight of 0.01 prices a switch of 10 at a tenth of a step's reward."""
+    action_rate_dims: str = "all"
+    """Which action dimensions ``action_rate_weight`` counts: "all", or "bases", the commands of the
+    moving hands' bases (none on the fixed-hand tasks, where the cost is then 0 and plans are the
+    same as without it). Over all dimensions the cost smoothed the fingers, which the pens' turns
+    need, and left the catching palm rising and falling 1.3 cm a step as before (session 26's
+    screen); the palm is moved by its base, so "bases" prices only what moves it."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
@@ -216,6 +223,12 @@ class PlannerConfig:
         problems = []
         if self.interpolation not in INTERPOLATIONS:
             problems.append(f"interpolation must be one of {', '.join(INTERPOLATIONS)}, got {self.interpolation!r}")
+        if self.action_rate_dims not in ACTION_RATE_DIMS:
+            problems.append(
+                f"action_rate_dims must be one of {', '.join(ACTION_RATE_DIMS)}, got {self.action_rate_dims!r}"
+            )
+        elif self.action_rate_dims != "all" and not self.action_rate_weight:
+            problems.append("action_rate_dims chooses what action_rate_weight counts: it needs action_rate_weight > 0")
         if self.shift_fill not in SHIFT_FILLS:
             problems.append(f"shift_fill must be one of {', '.join(SHIFT_FILLS)}, got {self.shift_fill!r}")
         if self.knots < 0 or self.knots > self.horizon:
@@ -365,6 +378,7 @@ SAMPLE_EFFICIENCY = (
     "log_reward_from_within",
     "final_success_weight",
     "action_rate_weight",
+    "action_rate_dims",
     "patience",
     "stop_when_held",
     "budget_bank",

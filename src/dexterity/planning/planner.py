@@ -142,6 +142,11 @@ class Planner:
         self._phase_configs: dict[tuple, PlannerConfig] = {}  # the scoring configs of the phases, by their overrides
         self._final_column = episode_steps - 1  # the rollout step that is the episode's last, for the plan at t
         self._scoring = config  # what the current plan's rollouts are scored by, over its horizon
+        self._rated = slice(None)  # the action dimensions the action rate counts
+        if config.action_rate_dims == "bases":
+            self._rated = getattr(engine.task, "base_actuators", None)
+            if self._rated is None:
+                raise ValueError(f"{type(engine.task).__name__} has no hand bases: plan it with action_rate_dims 'all'")
 
     @property
     def knot_counts(self) -> tuple[int, ...]:
@@ -254,7 +259,9 @@ class Planner:
             result.terminated,
             result.residuals,
             self._final_column,
-            action_changes(actions, previous, has_previous) if self._scoring.action_rate_weight else None,
+            action_changes(actions[..., self._rated], previous[:, self._rated], has_previous)
+            if self._scoring.action_rate_weight
+            else None,
         )
         return actions, row_scores, result.success
 
