@@ -52,6 +52,11 @@ def hand_joint(joint: str, hand: int = 0) -> str:
     return f"{HAND_PREFIX}{joint}{hand_suffix(hand)}"
 
 
+def hand_body(name: str, hand: int = 0) -> str:
+    """A body of a hand: ``robot0:palm`` of the first hand, ``robot0:palm_2`` of the second."""
+    return f"{HAND_PREFIX}{name}{hand_suffix(hand)}"
+
+
 def hand_actuator(joint: str, hand: int = 0) -> str:
     """The actuator of a hand joint: ``robot0:A_<joint>`` (``_2`` for the second hand)."""
     return hand_joint(f"{ACTUATOR_PREFIX}{joint}", hand)

@@ -412,23 +412,23 @@ def goal_palm_heights(demo: Demonstration) -> tuple[np.ndarray, str]:
     object's goal position at the reset, and that palm's body name: what a held object rides on."""
     import mujoco
 
+    from dexterity.envs.names import hand_body
     from dexterity.envs.rewards import split_poses
-    from dexterity.sim.state import state_slices
 
-    model = _task(demo.env_id).model
-    data = mujoco.MjData(model)
-    palms = [i for i in range(model.nbody) if model.body(i).name.split(":")[-1].startswith("palm")]
-    qpos = state_slices(model)["qpos"]
+    task = _task(demo.env_id)
+    data = mujoco.MjData(task.model)
+    palms = [task.model.body(hand_body("palm", hand)).id for hand in range(task.n_hands)]
 
-    def positions(state: np.ndarray) -> np.ndarray:
-        data.qpos[:] = state[qpos]
-        mujoco.mj_kinematics(model, data)
+    def positions(qpos: np.ndarray) -> np.ndarray:
+        data.qpos[:] = qpos
+        mujoco.mj_kinematics(task.model, data)
         return data.xpos[palms].copy()
 
+    reset, *steps = _qpos_and_goal(demo, with_reset=True)[0]
     goal = split_poses(demo.goal)[0, :3]
-    nearest = int(np.argmin(np.linalg.norm(positions(np.asarray(demo.initial_state)) - goal, axis=1)))
-    heights = np.array([positions(np.asarray(state))[nearest, 2] for state in demo.states])
-    return heights, model.body(palms[nearest]).name
+    nearest = int(np.argmin(np.linalg.norm(positions(reset) - goal, axis=1)))
+    heights = np.array([positions(qpos)[nearest, 2] for qpos in steps])
+    return heights, task.model.body(palms[nearest]).name
 
 
 def hold_steadiness(demo: Demonstration) -> dict[str, float | None] | None:
