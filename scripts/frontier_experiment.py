@@ -11,12 +11,15 @@
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier --summarise-folder --featured
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier \\
         --paired icem+log_reward_weight=0.1@0.5M icem@0.5M
+    .venv/bin/python scripts/frontier_experiment.py --results results/frontier-mujoco42 \\
+        --paired icem+log_reward_weight=0.1@0.5M icem+log_reward_weight=0.1@0.5M --against-results results/frontier
 
 Plans every task x method x budget x seed as Ray tasks of ``--threads`` CPUs on this machine (or
 ``--ray ADDRESS``), resuming every run from its file, then writes ``summary.json`` and
 ``frontier.png`` into ``--results`` and prints the table. ``--summarise-folder`` plans nothing: it
 summarises every finished run in the folder afresh. ``--paired`` plans nothing either: it compares
-two of the summary's points on the seeds both have run. ``--markdown`` prints the table seed by seed
+two of the summary's points on the seeds both have run (``--against-results``: the second from another
+folder). ``--markdown`` prints the table seed by seed
 in Markdown, as the README's tables are, and ``--featured`` a row per method and budget of the
 figure's coloured lines, the README's frontier table. ``attempts=N`` in a method restarts each
 unsolved episode up to N attempts in all, splitting the budget between them (``icem+attempts=4``
@@ -80,6 +83,11 @@ def main(argv: list[str] | None = None) -> int:
         metavar=("METHOD", "AGAINST"),
         help="plan nothing: compare two points of the summary (method or method@budget) on their common seeds",
     )
+    parser.add_argument(
+        "--against-results",
+        metavar="FOLDER",
+        help="with --paired: read AGAINST from this results folder (the same preset planned again elsewhere)",
+    )
     shown = parser.add_mutually_exclusive_group()
     shown.add_argument("--markdown", action="store_true", help="print the points as a Markdown table, seed by seed")
     shown.add_argument(
@@ -89,9 +97,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     show = markdown_points if args.markdown else featured_table if args.featured else format_points
+    if args.against_results and not args.paired:
+        parser.error("--against-results needs --paired")
     if args.paired:
+        other = args.against_results
         try:
-            print(format_pairings(paired(read_points(args.results), *args.paired)))
+            against = read_points(other) if other else None
+            print(format_pairings(paired(read_points(args.results), *args.paired, against, other or "")))
         except ValueError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2

@@ -87,3 +87,24 @@ def test_the_script_pairs_two_points_of_a_summary_and_names_a_missing_one(tmp_pa
     assert "new@0.5M against old@0.5M" in capsys.readouterr().out
     assert script.main(["--results", str(tmp_path), "--paired", "new", "paper"]) == 2
     assert "no task has both 'new' and 'paper'" in capsys.readouterr().err
+
+
+def test_against_can_come_from_another_folder_with_the_same_method_name(tmp_path, capsys, load_script):
+    from dexterity.experiments.frontier import write_summary
+
+    again, first = tmp_path / "again", tmp_path / "first"
+    write_summary(again, [point("EggHandOver-v0", "icem", 0.5e6, {0: True, 1: True, 2: False})])
+    write_summary(first, [point("EggHandOver-v0", "icem", 0.5e6, {0: False, 1: True, 2: True, 3: True})])
+    script = load_script("frontier_experiment")
+    assert script.main(["--results", str(again), "--paired", "icem", "icem", "--against-results", str(first)]) == 0
+    out = capsys.readouterr().out
+    assert f"icem@0.5M against icem@0.5M in {first}" in out
+    egg = out.splitlines()[3].split()
+    assert egg[:4] == ["EggHandOver-v0", "0,1,2", "2/3", "2/3"] and egg[6] == "1-1"
+    assert script.main(["--results", str(again), "--paired", "icem", "icem"]) == 0  # itself: nothing discordant
+    assert capsys.readouterr().out.splitlines()[3].split()[6] == "0-0"
+    assert script.main(["--results", str(again), "--paired", "icem", "icem", "--against-results", str(tmp_path)]) == 2
+    assert f"no task has both 'icem' and 'icem in {tmp_path}'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        script.main(["--results", str(again), "--against-results", str(first)])
+    assert "--against-results needs --paired" in capsys.readouterr().err

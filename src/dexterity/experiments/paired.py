@@ -71,11 +71,23 @@ def _indices(point: Point, seeds: Sequence[int]) -> list[int]:
     return [position[seed] for seed in seeds]
 
 
-def paired(points: Sequence[Point], method: str, against: str) -> list[Pairing]:
-    """``method`` against ``against`` on every task that has both and a seed in common."""
+def paired(
+    points: Sequence[Point],
+    method: str,
+    against: str,
+    against_points: Sequence[Point] | None = None,
+    against_where: str = "",
+) -> list[Pairing]:
+    """``method`` against ``against`` on every task that has both and a seed in common.
+
+    ``against_points`` (named ``against_where`` in the labels) takes ``against`` from another results
+    folder: the same preset planned again under another MuJoCo or on another machine is an independent
+    draw of it on the same resets, and the seeds it flips measure how much of a difference is noise."""
+    theirs_from = points if against_points is None else against_points
+    suffix = f" in {against_where}" if against_where else ""
     pairings = []
     for env_id in dict.fromkeys(p.env_id for p in points):
-        mine, theirs = _point(points, env_id, method), _point(points, env_id, against)
+        mine, theirs = _point(points, env_id, method), _point(theirs_from, env_id, against)
         if mine is None or theirs is None:
             continue
         common = sorted(set(mine.seeds) & set(theirs.seeds))
@@ -86,7 +98,7 @@ def paired(points: Sequence[Point], method: str, against: str) -> list[Pairing]:
             Pairing(
                 env_id,
                 label(mine),
-                label(theirs),
+                label(theirs) + suffix,
                 common,
                 [mine.solved[i] for i in mine_at],
                 [theirs.solved[i] for i in theirs_at],
@@ -95,7 +107,7 @@ def paired(points: Sequence[Point], method: str, against: str) -> list[Pairing]:
             )
         )
     if not pairings:
-        raise ValueError(f"no task has both {method!r} and {against!r} on a seed in common")
+        raise ValueError(f"no task has both {method!r} and {against + suffix!r} on a seed in common")
     return pairings
 
 
