@@ -1,8 +1,8 @@
 """The paper's presets plan exactly what they planned before the sample-efficiency options existed.
 
 The reference is the demonstrations committed under ``results/``, planned by earlier versions of
-this code: replanning their first control steps from the same seed must give the same actions,
-bit for bit, and their stored settings must read back as the same configuration.
+this code on other machines: replanning their first control steps from the same seed must give the
+same actions, bit for bit, and their stored settings must read back as the same configuration.
 """
 
 from __future__ import annotations
@@ -23,16 +23,27 @@ from dexterity.sim.state import Snapshot
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 CASES = [
-    ("topdm-quick-egg/EggHandOver-v0_quick_seed0.npz", 2),
-    ("ablation-egg/EggHandOver-v0_ablation-mod1+horizon=10+iterations=8+population=200_seed1.npz", 1),
-    ("ablation-egg/EggHandOver-v0_mppi-kappa20+horizon=10+iterations=8+population=200_seed0.npz", 1),
+    pytest.param("topdm-quick-egg/EggHandOver-v0_quick_seed0.npz", 2, marks=pytest.mark.slow),
+    pytest.param(
+        "ablation-egg/EggHandOver-v0_ablation-mod1+horizon=10+iterations=8+population=200_seed1.npz",
+        1,
+        marks=pytest.mark.slow,
+    ),
+    pytest.param(
+        "ablation-egg/EggHandOver-v0_mppi-kappa20+horizon=10+iterations=8+population=200_seed0.npz",
+        1,
+        marks=pytest.mark.slow,
+    ),
     # the sample-efficiency path too: icem's episodes stay what they were as options are added
-    ("frontier/EggCatchUnderarm-v0_icem@0.5M_seed0.npz", 2),
-    ("frontier/PenHandOver-v0_icem+horizon=20@2M_seed0.npz", 1),  # the first pen success
+    pytest.param("frontier/EggCatchUnderarm-v0_icem@0.5M_seed0.npz", 2, marks=pytest.mark.slow),
+    pytest.param("frontier/PenHandOver-v0_icem+horizon=20@2M_seed0.npz", 1, marks=pytest.mark.slow),  # the first pen
+    # planned on a CPU without AVX-512 under MuJoCo 4.1.0; where numpy's AVX-512 kernels scored the
+    # rollouts, the first plan moved the receiving hand otherwise (0.37 apart): dexterity.portable.
+    # In the default suite, since it is what makes results reproducible on another machine.
+    ("frontier/EggHandOver-v0_icem+log_reward_weight=0.1@0.5M_seed0.npz", 1),
 ]
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(("name", "steps"), CASES)
 def test_earlier_demonstrations_are_replanned_to_their_last_bits(name, steps):
     demo = load_demonstration(RESULTS / name)
@@ -48,8 +59,8 @@ def test_earlier_demonstrations_are_replanned_to_their_last_bits(name, steps):
         for t in range(steps):
             state = demo.initial_state if t == 0 else demo.states[t - 1]
             action, stats = planner.plan(Snapshot(state, demo.goal, t), t)
-            # bit for bit on the MuJoCo release and CPU that planned the file; elsewhere their last bits
-            # differ (MPPI's weights follow the scores, coloured noise goes through the FFT), while a
-            # change to what is drawn or chosen would move an action by far more than 1e-12
+            # bit for bit on the MuJoCo release that planned the file, on any CPU (dexterity.portable); under
+            # another release the physics' last bits differ, while a change to what is drawn or chosen
+            # would move an action by far more than 1e-12
             np.testing.assert_allclose(action, demo.actions[t], rtol=0, atol=1e-12)
             assert stats.simulated_steps == demo.plan_sim_steps[t]

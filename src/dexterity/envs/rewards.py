@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dexterity import portable
 from dexterity.envs.rotations import rotation_distance
 
 POSE_SIZE = 7  # position (3) then quaternion (w, x, y, z)
@@ -61,7 +62,7 @@ class PoseReward:
         success = self.succeeded(d_pos, d_rot).astype(np.float64)
         if self.reward_type == "sparse":
             return success - 1.0, success
-        reward = np.sum(np.exp(-self.scale * (self.pos_weight * d_pos + d_rot)), axis=-1)
+        reward = np.sum(portable.exp(-self.scale * (self.pos_weight * d_pos + d_rot)), axis=-1)
         if self.floor_z is not None:
             dropped = np.any(split_poses(achieved)[..., 2] < self.floor_z, axis=-1)
             reward = np.where(dropped, 0.0, reward)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dexterity import portable
+
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:
     return np.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
@@ -41,7 +43,7 @@ def rotation_distance(q_achieved: np.ndarray, q_desired: np.ndarray) -> np.ndarr
     a, d = q_achieved, q_desired
     # the real part of a * conj(d), term by term in the product's order (same bits, 5x faster)
     w = a[..., 0] * d[..., 0] + a[..., 1] * d[..., 1] + a[..., 2] * d[..., 2] + a[..., 3] * d[..., 3]
-    return 2.0 * np.arccos(np.clip(w, -1.0, 1.0))
+    return 2.0 * portable.arccos(np.clip(w, -1.0, 1.0))
 
 
 def twist_and_tilt(q_achieved: np.ndarray, q_desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -55,6 +57,6 @@ def twist_and_tilt(q_achieved: np.ndarray, q_desired: np.ndarray) -> tuple[np.nd
     """
     relative = quat_multiply(quat_conjugate(np.asarray(q_desired)), np.asarray(q_achieved))
     w, x, y, z = np.moveaxis(relative, -1, 0)
-    twist = 2.0 * np.arctan2(np.abs(z), np.abs(w))
-    tilt = 2.0 * np.arcsin(np.clip(np.sqrt(x**2 + y**2), 0.0, 1.0))
+    twist = 2.0 * portable.arctan2(np.abs(z), np.abs(w))
+    tilt = 2.0 * portable.arcsin(np.clip(np.sqrt(x**2 + y**2), 0.0, 1.0))
     return twist, tilt

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dexterity import portable
 from dexterity.coupling import couple_sequence
 from dexterity.planning.config import PlannerConfig
 from dexterity.planning.sampling import coloured_noise, interpolation_matrix, shift_matrix
@@ -46,7 +47,7 @@ def couple(means: np.ndarray, previous: np.ndarray, has_previous: np.ndarray, be
 
 
 def step_weights(horizon: int, tau_scaler: float) -> np.ndarray:
-    return tau_scaler ** np.arange(1, horizon + 1, dtype=np.float64)
+    return portable.power(tau_scaler, np.arange(1, horizon + 1, dtype=np.float64))
 
 
 def scores(
@@ -111,7 +112,7 @@ def log_rewards(rewards: np.ndarray, diverged: np.ndarray) -> np.ndarray:
             f"log_reward_weight needs non-negative rewards (a dense pose reward), but this task's rewards reach"
             f" {live.min():g}: plan it with log_reward_weight 0"
         )
-    return np.log(np.maximum(np.where(diverged[:, None], 1.0, rewards), DROPPED_REWARD))
+    return portable.log(np.maximum(np.where(diverged[:, None], 1.0, rewards), DROPPED_REWARD))
 
 
 class Planner:
@@ -430,7 +431,7 @@ class Planner:
             finite = np.isfinite(row_scores)
             if not finite.any():
                 raise RuntimeError("every rollout diverged: the simulation is unstable from this state")
-            weights = np.where(finite, np.exp(c.kappa * (row_scores - np.max(row_scores[finite]))), 0.0)
+            weights = np.where(finite, portable.exp(c.kappa * (row_scores - np.max(row_scores[finite]))), 0.0)
             mean = np.tensordot(weights / weights.sum(), z, axes=1)
             if it < iterations - 1:
                 z = self._perturb(np.broadcast_to(mean, z.shape))

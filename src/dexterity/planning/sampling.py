@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dexterity import portable
+
 INTERPOLATIONS = ("zero", "linear", "cubic")
 
 
@@ -27,7 +29,7 @@ def coloured_noise(rng: np.random.Generator, shape: tuple[int, ...], exponent: f
     length = shape[-1]
     frequencies = np.fft.rfftfreq(length)
     frequencies[0] = frequencies[1] if length > 1 else 1.0
-    scale = frequencies ** (-exponent / 2.0)
+    scale = portable.power(frequencies, -exponent / 2.0)
     real = rng.standard_normal((*shape[:-1], len(frequencies))) * scale
     imaginary = rng.standard_normal((*shape[:-1], len(frequencies))) * scale
     # the zero frequency (and, for even lengths, the Nyquist one) is real: its real part carries
