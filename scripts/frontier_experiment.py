@@ -11,7 +11,7 @@
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier --summarise-folder --featured
     .venv/bin/python scripts/frontier_experiment.py --results results/frontier \\
         --paired icem+log_reward_weight=0.1@0.5M icem@0.5M
-    .venv/bin/python scripts/frontier_experiment.py --results results/frontier-mujoco42 \\
+    .venv/bin/python scripts/frontier_experiment.py --results results/frontier-avx512 \\
         --paired icem+log_reward_weight=0.1@0.5M icem+log_reward_weight=0.1@0.5M --against-results results/frontier
 
 Plans every task x method x budget x seed as Ray tasks of ``--threads`` CPUs on this machine (or

@@ -81,7 +81,7 @@ def paired(
     """``method`` against ``against`` on every task that has both and a seed in common.
 
     ``against_points`` (named ``against_where`` in the labels) takes ``against`` from another results
-    folder: the same preset planned again under another MuJoCo or on another machine is an independent
+    folder: the same preset planned again on another CPU or under another MuJoCo is a perturbed
     draw of it on the same resets, and the seeds it flips measure how much of a difference is noise."""
     theirs_from = points if against_points is None else against_points
     suffix = f" in {against_where}" if against_where else ""
