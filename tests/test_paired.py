@@ -1,13 +1,15 @@
-"""Pairing two planners on their common seeds, and McNemar's exact test, against hand counts."""
+"""Pairing two planners on their common seeds, McNemar's exact test and the sign-flip test of returns,
+against hand counts."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
 
 from dexterity.experiments.frontier import Point
-from dexterity.experiments.paired import format_pairings, mcnemar_p, paired
+from dexterity.experiments.paired import EXACT_SIGN_FLIPS, format_pairings, mcnemar_p, paired, sign_flip_p
 
 
 def point(env_id: str, method: str, budget: float, solved_by_seed: dict[int, bool]) -> Point:
@@ -32,6 +34,39 @@ def test_mcnemar_p_is_the_two_sided_binomial_tail_of_the_discordant_seeds(wins, 
     assert mcnemar_p(wins, losses) == pytest.approx(expected)
 
 
+@pytest.mark.parametrize(
+    ("differences", "expected"),
+    [
+        ([], 1.0),
+        ([1.0, -1.0], 1.0),  # every pattern's sum is as far from 0 as the observed 0
+        ([2.0, 1.0], 2 / 4),  # sums 3, 1, -1, -3: two as far as 3
+        ([1.0, 2.0, 3.0], 2 / 8),  # only all-plus and all-minus reach |6|
+        ([0.1, 0.2, 0.3], 2 / 8),  # 0.1 + 0.2 rounds above 0.3: equal sums still count as equal
+        ([3.0, 1.0, 1.0, -1.0], 8 / 16),  # |sum| >= 4: +3 with two or three of the 1s plus (4), and the mirror
+    ],
+)
+def test_the_sign_flip_p_counts_the_sign_patterns_by_hand(differences, expected):
+    assert sign_flip_p(differences) == pytest.approx(expected)
+
+
+def test_the_sign_flip_p_beyond_the_exact_limit_draws_patterns_close_to_the_exact_count():
+    differences = [float(x) for x in (4, -1, 3, 2, -2, 5, 1, 0.5, 3, -4, 2, 1, 6, -1, 2, 3, 1)]
+    assert len(differences) == EXACT_SIGN_FLIPS + 1
+    observed = abs(sum(differences))
+    patterns = itertools.product((-1, 1), repeat=len(differences))
+    exact = sum(abs(sum(s * d for s, d in zip(signs, differences))) >= observed - 1e-9 for signs in patterns)
+    exact /= 2 ** len(differences)
+    drawn = sign_flip_p(differences)
+    assert drawn == sign_flip_p(differences)  # a fixed stream: the same differences, the same p
+    assert abs(drawn - exact) < 0.01  # 2**16 draws: a standard error under 0.002
+    assert sign_flip_p([5.0] * 20) == 1 / (2**16 + 1)  # no draw is as extreme: the smallest p it can show
+
+
+def test_the_sign_flip_p_rejects_what_is_not_a_finite_sequence():
+    with pytest.raises(ValueError, match="finite 1-D"):
+        sign_flip_p([1.0, float("nan")])
+
+
 def test_a_pairing_keeps_only_the_common_seeds_in_order_and_counts_wins_and_losses():
     points = [
         point("EggHandOver-v0", "new", 0.5e6, {0: True, 1: True, 2: False, 4: True, 7: True}),
@@ -45,9 +80,12 @@ def test_a_pairing_keeps_only_the_common_seeds_in_order_and_counts_wins_and_loss
     assert egg.solved == [True, True, False, True] and egg.against_solved == [True, False, True, False]
     assert egg.returns == [5.0, 15.0, 20.0, 45.0] and egg.against_returns == [5.0, 10.0, 25.0, 40.0]
     assert (egg.wins, egg.losses) == (2, 1)
+    assert egg.return_differences == [0.0, 5.0, -5.0, 5.0]
     table = format_pairings([egg])
     assert "new@0.5M against old@0.5M" in table
     assert f"{mcnemar_p(2, 1):.2f}" in table.splitlines()[-1] and "3/4" in table and "2/4" in table
+    # the returns: a mean difference of +1.25, and every sign pattern of (5, -5, 5) is as far from 0
+    assert table.splitlines()[3].split()[8:10] == ["+1.2", "1.00"]
 
 
 def test_a_method_named_without_its_budget_must_be_unambiguous():

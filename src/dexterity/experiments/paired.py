@@ -4,7 +4,9 @@ Seeds are the unit of comparison. Two points of the frontier rarely hold the sam
 confirmation cut short, a screen of two seeds), and their rates over different seeds are not
 comparable, so a pairing keeps only the seeds both ran. Whether one planner solves more of them
 than the other is then a question about the discordant seeds (solved by one and not the other):
-McNemar's exact test, the two-sided binomial test of those seeds against a fair coin.
+McNemar's exact test, the two-sided binomial test of those seeds against a fair coin. Whether
+one returns more is a question about the per-seed differences of return: a sign-flip
+(permutation) test, which assumes nothing of their distribution but its symmetry under no effect.
 """
 
 from __future__ import annotations
@@ -43,6 +45,11 @@ class Pairing:
     def losses(self) -> int:
         return sum(b and not a for a, b in zip(self.solved, self.against_solved))
 
+    @property
+    def return_differences(self) -> list[float]:
+        """Per seed, ``method``'s return less ``against``'s."""
+        return [a - b for a, b in zip(self.returns, self.against_returns)]
+
 
 def label(point: Point) -> str:
     return f"{point.method}@{budget_label(point.budget)}"
@@ -54,6 +61,32 @@ def mcnemar_p(wins: int, losses: int) -> float:
     n = wins + losses
     tail = sum(math.comb(n, k) for k in range(min(wins, losses) + 1)) / 2**n
     return min(1.0, 2 * tail)
+
+
+EXACT_SIGN_FLIPS = 16
+"""Up to this many seeds the sign-flip test enumerates every pattern; beyond, it draws them."""
+
+
+def sign_flip_p(differences: Sequence[float], draws: int = 2**16) -> float:
+    """Two-sided p-value of the mean of paired ``differences`` under no effect, where each difference
+    is as likely negative as positive: the share of sign patterns whose sum is at least as far
+    from 0 as the observed one. Exact up to :data:`EXACT_SIGN_FLIPS` differences; beyond, from
+    ``draws`` patterns of a fixed random stream (so the same differences give the same p), counted
+    as ``(hits + 1) / (draws + 1)``, which never claims more than the draws can show."""
+    d = np.asarray(differences, dtype=np.float64)
+    if d.ndim != 1 or not np.isfinite(d).all():
+        raise ValueError(f"differences must be a finite 1-D sequence, got {d!r}")
+    n = len(d)
+    if n == 0:
+        return 1.0
+    observed = abs(d.sum())
+    tolerance = 1e-9 * max(1.0, np.abs(d).sum())  # equal sums that differ only by rounding count as equal
+    if n <= EXACT_SIGN_FLIPS:
+        signs = 1 - 2 * ((np.arange(2**n)[:, None] >> np.arange(n)) & 1)
+        return float(np.mean(np.abs(signs @ d) >= observed - tolerance))
+    signs = np.random.default_rng(0).choice((-1.0, 1.0), size=(draws, n))
+    hits = int(np.count_nonzero(np.abs(signs @ d) >= observed - tolerance))
+    return (hits + 1) / (draws + 1)
 
 
 def _point(points: Sequence[Point], env_id: str, name: str) -> Point | None:
@@ -129,17 +162,24 @@ def format_pairings(pairings: Sequence[Pairing]) -> str:
                 f"{np.mean(p.against_returns):.1f}",
                 f"{p.wins}-{p.losses}",
                 f"{mcnemar_p(p.wins, p.losses):.2f}",
+                f"{np.mean(p.return_differences):+.1f}",
+                f"{sign_flip_p(p.return_differences):.2f}",
                 _per_seed(p.solved, p.returns),
                 _per_seed(p.against_solved, p.against_returns),
             ]
         )
     wins, losses = sum(p.wins for p in pairings), sum(p.losses for p in pairings)
     n = sum(len(p.seeds) for p in pairings)
+    differences = [d for p in pairings for d in p.return_differences]
     rows.append(
         ["all", str(n), f"{sum(sum(p.solved) for p in pairings)}/{n}",
          f"{sum(sum(p.against_solved) for p in pairings)}/{n}", "", "", f"{wins}-{losses}",
-         f"{mcnemar_p(wins, losses):.2f}", "", ""]
+         f"{mcnemar_p(wins, losses):.2f}", f"{np.mean(differences):+.1f}", f"{sign_flip_p(differences):.2f}", "", ""]
     )  # fmt: skip
     method, against = pairings[0].method, pairings[0].against
-    header = ["task", "seeds", "solved", "against", "return", "against", "won-lost", "p", method, against]
-    return f"{method} against {against}, on the seeds both ran (p: McNemar's exact test)\n" + columns(header, rows)
+    header = ["task", "seeds", "solved", "against", "return", "against", "won-lost", "p", "Δreturn", "p"]
+    header += [method, against]
+    return (
+        f"{method} against {against}, on the seeds both ran (p: McNemar's exact test of the solved seeds;"
+        " Δreturn: the mean of the per-seed differences, its p a sign-flip test)\n" + columns(header, rows)
+    )
