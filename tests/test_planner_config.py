@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
+import numpy as np
 import pytest
 
 from dexterity.planning.config import PAPER, PRESETS, PlannerConfig, preset
@@ -88,3 +90,27 @@ def test_overridden_presets_are_named_after_their_overrides():
     assert preset("quick").name == "quick" and preset("quick", horizon=5) == PAPER.with_overrides(
         horizon=5, iterations=8, population=200
     )
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"log_reward_weight": "nan"}, "log_reward_weight must be a finite number, got 'nan'"),  # --set's string
+        ({"sigma_noise": float("nan")}, "sigma_noise must be a finite number, got nan"),  # passes every range test
+        ({"kappa": float("inf")}, "kappa must be a finite number, got inf"),
+        ({"horizon": 2.5}, "horizon must be a whole number, got 2.5"),
+        ({"population": True}, "population must be a whole number, got True"),
+        ({"carry_over": "false"}, "carry_over must be True or False, got 'false'"),
+        ({"beta": None}, "beta must be a finite number, got None"),
+        ({"schedule": 3}, "schedule must be a string, got 3"),
+    ],
+)
+def test_a_setting_of_the_wrong_kind_is_named_before_any_range_is_checked(overrides, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        PAPER.with_overrides(**overrides)
+
+
+def test_numpy_scalars_count_as_the_python_kinds_they_stand_for():
+    config = PAPER.with_overrides(horizon=np.int64(10), sigma_noise=np.float64(0.2), carry_over=np.bool_(True))
+    assert (config.horizon, config.sigma_noise, config.carry_over) == (10, 0.2, True)
+    assert PAPER.with_overrides(sigma_noise=1).sigma_noise == 1  # an int where a float is asked is a number

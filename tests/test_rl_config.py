@@ -65,6 +65,12 @@ def test_dict_round_trip():
         ({"batch_size": 10, "buffer_size": 5}, "batch_size 10 is larger than the replay buffer (5)"),
         ({"hidden_sizes": ()}, "hidden_sizes must be one or more positive widths"),
         ({"normaliser_eps": 0}, "normaliser_eps must be positive, got 0"),
+        # a wrong kind is named, not met as a TypeError, and NaN does not slip through the ranges
+        ({"learning_rate": "nan"}, "learning_rate must be a finite number, got 'nan'"),
+        ({"tau": float("nan")}, "tau must be a finite number, got nan"),
+        ({"batch_size": 256.0}, "batch_size must be a whole number, got 256.0"),
+        ({"hidden_sizes": 256}, "hidden_sizes must be a sequence of whole numbers, got 256"),
+        ({"hidden_sizes": (256, 0.5)}, "hidden_sizes must be a sequence of whole numbers, got (256, 0.5)"),
     ],
 )
 def test_bad_settings_name_the_problem(overrides, message):

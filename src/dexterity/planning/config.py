@@ -9,6 +9,7 @@ import numpy as np
 
 from dexterity.coupling import check_beta
 from dexterity.planning.sampling import INTERPOLATIONS
+from dexterity.validation import kind_problems
 
 SCHEDULES = ("linear", "constant")
 SHIFT_FILLS = ("fresh", "hold")
@@ -179,6 +180,9 @@ class PlannerConfig:
     name: str = field(default="custom", compare=False)
 
     def __post_init__(self) -> None:
+        wrong_kinds = kind_problems(self)
+        if wrong_kinds:  # the range checks below would meet them as TypeErrors, or pass NaN
+            raise ValueError("invalid planner configuration: " + "; ".join(wrong_kinds))
         problems = []
         if self.method not in METHODS:
             problems.append(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from dexterity.coupling import check_beta
+from dexterity.validation import is_kind, kind_problems
 
 DECAY_MODES = ("segment", "step")
 
@@ -69,7 +70,13 @@ class TD3DemoConfig:
     name: str = dataclasses.field(default="custom", compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
+        wrong_kinds = kind_problems(self)
+        sizes = self.hidden_sizes
+        if not isinstance(sizes, tuple | list) or not all(is_kind("int", h) for h in sizes):
+            wrong_kinds.append(f"hidden_sizes must be a sequence of whole numbers, got {sizes!r}")
+        if wrong_kinds:  # the range checks below would meet them as TypeErrors, or pass NaN
+            raise ValueError("invalid TD3 configuration: " + "; ".join(wrong_kinds))
+        object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in sizes))
         problems = []
         if not self.hidden_sizes or min(self.hidden_sizes) < 1:
             problems.append(f"hidden_sizes must be one or more positive widths, got {self.hidden_sizes}")
