@@ -186,6 +186,8 @@ def test_user_errors_exit_2_with_one_line(tmp_path):
         (["plan", "EggHandover-v0"], "unknown environment id 'EggHandover-v0'"),
         (["plan", "EggHandOver-v0", "--set", "horizn=3"], "unknown planner setting(s) horizn"),
         (["plan", "EggHandOver-v0", "--set", "elite_frac=0.03", "--preset", "paper"], "does not divide"),
+        (["plan", "EggHandOver-v0", "--set", "log_reward_weight=nan"], "log_reward_weight must be a finite number"),
+        (["plan", "EggHandOver-v0", "--sim-steps", "0.5"], "0.5 simulated steps per episode is below the least quick"),
         (["replay", str(bad)], "truncated or corrupt"),
         (["render", str(bad), "-o", str(tmp_path / "x.avi")], "truncated or corrupt"),
         (

@@ -63,6 +63,17 @@ def test_scaling_to_a_budget_changes_only_the_population():
     assert scaled.with_overrides(population=200, name="quick") == quick
 
 
+def test_a_typed_budget_below_what_the_smallest_plan_simulates_is_refused_with_the_least():
+    quick = preset("quick")
+    smallest = quick.with_overrides(population=11, iterations=1)  # 5% of 11 rows keeps one elite
+    least = smallest.nominal_sim_steps(50)
+    assert 50 * 10 * 11 <= least < 3 * 50 * 10 * 11  # one iteration of 11 rows a step, more early on
+    with pytest.raises(ValueError, match=f"0.5 simulated steps .* least quick .*: {least:,} \\(11 rollouts, N_i 1\\)"):
+        scaled_to_budget(quick, 0.5, 50, strict=True)  # 0.5 typed for 0.5e6
+    assert scaled_to_budget(quick, least / 1.4, 50, strict=True).nominal_sim_steps(50) == least  # within half
+    assert scaled_to_budget(quick, 0.5, 50) == scaled_to_budget(quick, least, 50)  # not strict: the floor
+
+
 def test_lookahead_rolls_the_best_rows_out_again_and_chooses_by_the_longer_score():
     seen = []
 

@@ -64,7 +64,7 @@ def cmd_plan(args: argparse.Namespace) -> None:
     config = preset(args.preset, **parse_overrides(args.set))
     shape = Run(args.env_id, config, 0, args.episode_steps, attempts=args.attempts, restart_tail=args.restart_tail)
     if args.sim_steps is not None:  # the frontier's scaling, so its runs and these share their files
-        config = scaled_to_budget(config, args.sim_steps / shape.shares, shape.steps)
+        config = scaled_to_budget(config, args.sim_steps / shape.shares, shape.steps, strict=True)
     seeds = range(args.seed, args.seed + args.episodes)
     runs = [dataclasses.replace(shape, config=config, seed=seed) for seed in seeds]
     _plan_and_summarise(runs, Path(args.out), args.threads, not args.no_progress, args.ray)

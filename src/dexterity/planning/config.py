@@ -455,7 +455,9 @@ PRESETS: dict[str, PlannerConfig] = {
 }
 
 
-def scaled_to_budget(config: PlannerConfig, sim_steps: float, episode_steps: int) -> PlannerConfig:
+def scaled_to_budget(
+    config: PlannerConfig, sim_steps: float, episode_steps: int, strict: bool = False
+) -> PlannerConfig:
     """``config`` with the population that brings an episode closest to ``sim_steps`` simulated
     environment steps (everything else unchanged), named ``{name}@{budget}`` (``quick@0.5M``).
 
@@ -464,8 +466,10 @@ def scaled_to_budget(config: PlannerConfig, sim_steps: float, episode_steps: int
     population that keeps an elite, that population is taken and the iteration schedule's N_i is
     lowered instead (to 1 at the least), so a small budget is still kept and methods compared at
     one budget really get the same (TOPDM's floor is 11 rollouts, MPPI's 2: keeping TOPDM's
-    floor would hand it several times MPPI's steps). What an episode simulated is recorded in its
-    demonstration either way.
+    floor would hand it several times MPPI's steps). ``strict`` refuses a budget that even one
+    iteration of the smallest population overshoots by half, naming the least: a budget a person
+    typed (0.5 for 0.5e6), where the experiments' tiny test budgets want the floor. What an
+    episode simulated is recorded in its demonstration either way.
     """
     # steps grow (about) in proportion to the population: search valid populations near the ratio
     estimate = config.population * sim_steps / config.nominal_sim_steps(episode_steps)
@@ -486,6 +490,12 @@ def scaled_to_budget(config: PlannerConfig, sim_steps: float, episode_steps: int
     if best.nominal_sim_steps(episode_steps) > sim_steps:  # the smallest population is still too many
         fewer = (best.with_overrides(iterations=n) for n in range(best.iterations, 0, -1))
         best = min(fewer, key=lambda c: (abs(c.nominal_sim_steps(episode_steps) - sim_steps), -c.iterations))
+    least = best.nominal_sim_steps(episode_steps)
+    if strict and least > 1.5 * sim_steps:
+        raise ValueError(
+            f"{sim_steps:g} simulated steps per episode is below the least {config.name} can plan a"
+            f" {episode_steps}-step episode with: {least:,} ({best.population} rollouts, N_i {best.iterations})"
+        )
     return best.with_overrides(name=f"{config.name.split('@')[0]}@{budget_label(sim_steps)}")
 
 
