@@ -188,6 +188,10 @@ def test_user_errors_exit_2_with_one_line(tmp_path):
         (["plan", "EggHandOver-v0", "--set", "elite_frac=0.03", "--preset", "paper"], "does not divide"),
         (["plan", "EggHandOver-v0", "--set", "log_reward_weight=nan"], "log_reward_weight must be a finite number"),
         (["plan", "EggHandOver-v0", "--sim-steps", "0.5"], "0.5 simulated steps per episode is below the least quick"),
+        (["plan", "EggHandOver-v0", "--episode-steps", "0"], "expected a positive whole number, got '0'"),
+        (["plan", "EggHandOver-v0", "--episodes", "0"], "expected a positive whole number, got '0'"),
+        (["plan", "EggHandOver-v0", "--threads", "-1"], "expected a whole number, 0 or more, got '-1'"),
+        (["plan", "EggHandOver-v0", "--seed", "-3"], "expected a whole number, 0 or more, got '-3'"),
         (["replay", str(bad)], "truncated or corrupt"),
         (["render", str(bad), "-o", str(tmp_path / "x.avi")], "truncated or corrupt"),
         (

@@ -288,6 +288,12 @@ def _positive_int(text: str) -> int:
     return int(text)
 
 
+def _non_negative_int(text: str) -> int:
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f"expected a whole number, 0 or more, got {text!r}")
+    return int(text)
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -358,19 +364,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--restart-tail",
-        type=int,
+        type=_non_negative_int,
         default=0,
         metavar="K",
         help="with --attempts: each later attempt takes the first attempt's steps but the last K and plans"
         " only those again (branch restarts; default 0, the whole episode from its reset)",
     )
-    p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
-    p.add_argument("--episodes", type=int, default=1, help="episodes, seeds seed..seed+episodes-1")
-    p.add_argument("--episode-steps", type=int, default=None, help="default: the paper's (50 two-hand, 75, 250)")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="first seed (default 0)")
+    p.add_argument("--episodes", type=_positive_int, default=1, help="episodes, seeds seed..seed+episodes-1")
+    p.add_argument(
+        "--episode-steps", type=_positive_int, default=None, help="default: the paper's (50 two-hand, 75, 250)"
+    )
     p.add_argument("--out", default="runs/plan", help="folder of demonstrations and checkpoints")
     p.set_defaults(saved_in=_out_folder)
     p.add_argument(
-        "--threads", type=int, default=0, help="simulation threads per episode (0: all cores; 1 or more with --ray)"
+        "--threads",
+        type=_non_negative_int,
+        default=0,
+        help="simulation threads per episode (0: all cores; 1 or more with --ray)",
     )
     _add_ray_option(p)
     p.add_argument("--no-progress", action="store_true")
@@ -382,7 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--rl-budget", type=float, default=None, metavar="F",
         help="fraction of the paper's 10M training steps for HER and TD3 (default: --budget)",
     )  # fmt: skip
-    p.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per method and task (default 3)")
+    p.add_argument("--seeds", type=_positive_int, default=3, help="seeds 0..N-1 per method and task (default 3)")
     p.add_argument("--out", default=None, help="results folder (default runs/experiments/NAME)")
     p.set_defaults(saved_in=_experiment_saved_in)
     p.add_argument(
@@ -391,15 +402,17 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="TOPDM columns' planner (default: paper)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override every planner's setting")
-    p.add_argument("--episode-steps", type=int, default=None, help="shorter episodes (default: the paper's)")
-    p.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per HER agent (default 10)")
+    p.add_argument("--episode-steps", type=_positive_int, default=None, help="shorter episodes (default: the paper's)")
+    p.add_argument(
+        "--eval-episodes", type=_positive_int, default=10, help="evaluation episodes per HER agent (default 10)"
+    )
     p.add_argument("--demos", nargs="+", help="PenSpin restart demonstrations (default: the experiment's TOPDM runs)")
     p.add_argument("--td3-set", action="append", default=[], metavar="KEY=VALUE", help="override a TD3 setting")
     p.add_argument("--estimate", action="store_true", help="print every run's steps and the hours here; run nothing")
     p.add_argument(
         "--cores", type=_positive_int, metavar="N", help="--estimate the wall time on N cores (default: this machine's)"
     )
-    p.add_argument("--threads", type=int, default=1, help="CPUs per run (default 1)")
+    p.add_argument("--threads", type=_positive_int, default=1, help="CPUs per run (default 1)")
     _add_ray_option(p)
     p.add_argument("--no-progress", action="store_true")
 
@@ -411,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("render", cmd_render, "render demonstrations to a video (.mp4 or .gif), side by side or in a grid")
     p.add_argument("demos", nargs="+")
     p.add_argument("-o", "--output", required=True)
-    p.add_argument("--fps", type=int, default=25, help="frame rate (default 25, the environment's)")
+    p.add_argument("--fps", type=_positive_int, default=25, help="frame rate (default 25, the environment's)")
     _add_picture_size(p, "one demonstration's picture")
     p.add_argument(
         "--grid",
@@ -470,22 +483,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--demos", nargs="*", default=[], help="demonstration files or folders (ours or the authors')")
     p.add_argument("--preset", default="paper", help="paper, paper-no-coupling, td3-only, paper-text, tiny")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a TD3 setting")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=None, help="environment steps (default: the preset's, 10M)")
+    p.add_argument("--seed", type=_non_negative_int, default=0)
+    p.add_argument("--steps", type=_positive_int, default=None, help="environment steps (default: the preset's, 10M)")
     p.add_argument("--out", default="runs/td3", help="run folder; an unfinished run there is resumed")
     p.set_defaults(saved_in=_out_folder)
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default 1)")
 
     p = add("rollout-policy", cmd_rollout_policy, "run a trained policy, past the 250-step limit, optionally filmed")
     p.add_argument("checkpoint", help="run folder, policy.pt or checkpoint.pt")
-    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--steps", type=_positive_int, default=1000)
     p.add_argument("--video", help=".mp4 or .gif")
     _add_picture_size(p, "the video")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_non_negative_int, default=0)
 
     p = add("demo", cmd_demo, "the main job: plan an easy task with the quick preset and film it")
     p.add_argument("--env-id", default=DEMO_ENV)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--out", default="runs/demo")
     p.set_defaults(saved_in=_out_folder)
     _add_picture_size(p, "the video")
