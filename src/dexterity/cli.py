@@ -13,7 +13,7 @@ import json
 import math
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from dexterity.data.demonstration import expand_paths
@@ -282,16 +282,19 @@ def _print_experiment_cost(args: argparse.Namespace, overrides: dict) -> None:
 
 
 # ---------------------------------------------------------------------------- parser
-def _positive_int(text: str) -> int:
-    if not text.isdigit() or int(text) < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
-    return int(text)
+def _whole_number(least: int, wording: str) -> Callable[[str], int]:
+    """An argparse type: a whole number of at least ``least``, else an error saying ``wording``."""
+
+    def parse(text: str) -> int:
+        if not text.isdigit() or int(text) < least:
+            raise argparse.ArgumentTypeError(f"expected {wording}, got {text!r}")
+        return int(text)
+
+    return parse
 
 
-def _non_negative_int(text: str) -> int:
-    if not text.isdigit():
-        raise argparse.ArgumentTypeError(f"expected a whole number, 0 or more, got {text!r}")
-    return int(text)
+_positive_int = _whole_number(1, "a positive whole number")
+_non_negative_int = _whole_number(0, "a whole number, 0 or more")
 
 
 def _positive_float(text: str) -> float:
