@@ -9,7 +9,6 @@ option, so :class:`RandomActionDDPG` adds it, and nothing else.
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -20,6 +19,7 @@ from stable_baselines3 import DDPG, HerReplayBuffer
 from stable_baselines3.common.noise import NormalActionNoise
 
 from dexterity.files import DamagedFileError, atomic_write_json, read_json_object
+from dexterity.validation import is_kind
 
 HER_VARIANTS = {"HER": 0.3, "HER new": 0.0}
 """Method label -> probability of a uniformly random exploratory action."""
@@ -67,13 +67,12 @@ class HerResult:
         names = [f.name for f in fields(cls)]
         values = read_json_object(path, names, hint)
 
-        def number(x) -> bool:
-            return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-        texts = all(isinstance(values[k], str) for k in ("env_id", "method"))
-        counts = all(isinstance(values[k], int) and number(values[k]) for k in ("seed", "train_steps", "episode_steps"))
-        lists = all(isinstance(values[k], list) and all(map(number, values[k])) for k in ("success", "returns"))
-        if set(values) != set(names) or not (texts and counts and lists and number(values["seconds"])):
+        texts = all(is_kind("str", values[k]) for k in ("env_id", "method"))
+        counts = all(is_kind("int", values[k]) for k in ("seed", "train_steps", "episode_steps"))
+        lists = all(
+            isinstance(values[k], list) and all(is_kind("float", x) for x in values[k]) for k in ("success", "returns")
+        )
+        if set(values) != set(names) or not (texts and counts and lists and is_kind("float", values["seconds"])):
             raise DamagedFileError(f"{path}: not a HER result ({', '.join(names)}, each of its type); {hint}")
         return cls(**values)
 
