@@ -31,6 +31,7 @@ PRESETS = (
     "spline",
     "icem+horizon=20",  # the 2M candidate of the frontier
     "icem+log_reward_weight=0.1",  # the best confirmed preset (its log rewards go through dexterity.portable)
+    "icem+log_reward_weight=0.1+tail_frac=0.5",  # rows started from their parents' states, joined to their prefixes
     # the phase test each plan makes (from the reset: the transfer, planned over 20 steps)
     "icem+residual_until_within=0.05+residual_weight=0.02+transfer_horizon=20",
     # every sample-efficiency option on at once

@@ -5,13 +5,15 @@ from __future__ import annotations
 import functools
 from types import SimpleNamespace
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+from dexterity.envs.humanoid import HumanoidPlanningEnv
 from dexterity.planning.config import PRESETS, SAMPLE_EFFICIENCY, PlannerConfig, preset, scaled_to_budget
 from dexterity.planning.planner import Planner, action_changes, scores
 from dexterity.planning.runner import plan_episode
-from dexterity.sim.rollout import RolloutResult
+from dexterity.sim.rollout import RolloutEngine, RolloutResult
 from dexterity.sim.state import Snapshot
 from test_crash_safety import same_demonstration
 from test_planner import closed_loop
@@ -27,7 +29,7 @@ class ScriptedEngine:
         self.task = SimpleNamespace(model=SimpleNamespace(nu=NU))
         self.reward, self.success, self.rows = reward, success, []
 
-    def rollout(self, snapshot, actions, residuals=False):
+    def rollout(self, snapshot, actions, record_states=False, residuals=False):
         n, horizon, _ = actions.shape
         self.rows.append(n)
         rewards = np.broadcast_to(
@@ -604,6 +606,73 @@ def test_coloured_sparse_noise_picks_whole_action_dimensions():
     assert touched.any(axis=1).mean() == pytest.approx(0.3, abs=0.03)
 
 
+def test_tail_only_sequences_keep_their_parents_knots_before_a_random_one():
+    p = planner(ScriptedEngine(), tail_frac=0.5)
+    kept = p._tails_only(np.zeros((20_000, 4, NU)), np.ones((20_000, 4, NU)))
+    assert np.all(kept == kept[:, :, :1])  # per (row, knot): all action dimensions kept or none
+    first_changed = np.argmax(kept[:, :, 0], axis=1)  # each row keeps a prefix, then changes to the end
+    assert np.all(kept[:, :, 0] == (np.arange(4)[None] >= first_changed[:, None]))
+    tail = first_changed > 0
+    assert tail.mean() == pytest.approx(0.5, abs=0.02)
+    counts = np.bincount(first_changed[tail], minlength=4)[1:]  # uniform over knots 1-3, never past the last
+    np.testing.assert_allclose(counts / tail.sum(), 1 / 3, atol=0.02)
+
+
+class WholeRollouts(Planner):
+    """The reference for ``tail_frac``: every row rolled out whole from the snapshot, nothing inherited."""
+
+    def _rollout_from_parents(self, snapshot, actions, residuals, *parents):
+        return self._rollout(snapshot, actions, record_states=True, residuals=residuals), actions.shape[
+            0
+        ] * actions.shape[1]
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [{"log_reward_weight": 0.1}, {"residual_weight": 0.02}, {"action_rate_weight": 0.01, "shift_fill": "hold"}],
+    ids=["log", "residual", "action-rate"],
+)
+def test_rows_started_from_their_parents_states_plan_exactly_as_whole_rollouts_for_fewer_steps(settings):
+    env = gym.make("EggCatchUnderarm-v0").unwrapped
+    env.reset(seed=0)
+    config = preset("icem", horizon=6, population=100, iterations=4, tail_frac=0.5, patience=0, stop_when_held=False,
+                    budget_bank=False, **settings)  # fmt: skip
+    plans = []
+    with RolloutEngine(env.task, chunk=64, nthread=1) as engine:
+        for kind in (Planner, WholeRollouts):
+            p = kind(config, engine, 50, np.random.default_rng(0))
+            steps = []
+            for t in range(2):
+                action, stats = p.plan(env.get_state(), t)
+                steps.append((action, stats))
+            plans.append(steps)
+    for (action, stats), (whole_action, whole_stats) in zip(*plans):
+        np.testing.assert_array_equal(action, whole_action)
+        np.testing.assert_array_equal(stats.best_scores, whole_stats.best_scores)
+        assert stats.iterations == whole_stats.iterations
+        # each refilled population: 5 elite copies free, the 95 perturbed half whole, half from step 1-5
+        assert whole_stats.simulated_steps == 600 * stats.iterations
+        assert 0.85 < (stats.simulated_steps - 600) / ((stats.iterations - 1) * 95 * 4.5) < 1.15
+
+
+def test_tail_budget_counts_free_elite_copies_and_the_expected_tail():
+    config = preset("paper", horizon=4, population=40, elite_frac=0.1, schedule="constant", iterations=2,
+                    carry_over=False, tail_frac=0.5)  # fmt: skip
+    # iteration 0: 40 x 4; iteration 1: 4 elite copies free, 36 perturbed, half whole (4), half 3, 2 or 1
+    assert config.nominal_sim_steps(1) == 40 * 4 + 36 * (0.5 * 4 + 0.5 * 2)
+    episode = preset("icem", horizon=4, population=100, iterations=3, tail_frac=0.5, patience=0,
+                     stop_when_held=False, budget_bank=False)  # fmt: skip
+    demo = plan_episode("EggHandOver-v0", episode, seed=0, episode_steps=5, progress=False, nthread=1)
+    assert sum(demo.plan_sim_steps) == pytest.approx(episode.nominal_sim_steps(5), rel=0.03)
+    assert sum(demo.plan_sim_steps) < 0.8 * episode.with_overrides(tail_frac=0.0).nominal_sim_steps(5)
+
+
+def test_a_task_that_reads_the_state_before_each_step_is_refused_tail_only_sequences():
+    env = HumanoidPlanningEnv()
+    with RolloutEngine(env.task, chunk=2, nthread=1) as engine, pytest.raises(ValueError, match="tail_frac 0"):
+        Planner(preset("humanoid", tail_frac=0.5), engine, 50, np.random.default_rng(0))
+
+
 @pytest.mark.parametrize("interpolation", ["zero", "linear", "cubic"])
 def test_one_knot_per_step_plans_exactly_as_the_per_step_search(interpolation):
     small = {"horizon": 5, "iterations": 4, "population": 60, "schedule": "constant"}
@@ -662,6 +731,11 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"method": "mppi", "action_rate_weight": 0.01}, "apply to TOPDM only"),
         ({"action_rate_weight": 0.01, "action_rate_dims": "fingers"}, "action_rate_dims must be one of all, bases"),
         ({"action_rate_dims": "bases"}, "it needs action_rate_weight > 0"),
+        ({"tail_frac": 1.5}, r"tail_frac must lie in \[0, 1\]"),
+        ({"tail_frac": 0.5, "knots": 4}, r"needs one knot per step \(knots 0\)"),
+        ({"tail_frac": 0.5, "lookahead": 2}, "and no lookahead"),
+        ({"tail_frac": 0.5, "horizon": 1}, "needs a horizon of 2 or more"),
+        ({"method": "mppi", "tail_frac": 0.5}, "apply to TOPDM only"),
     ],
 )
 def test_impossible_option_settings_are_refused_with_the_reason(settings, message):
@@ -687,6 +761,7 @@ def one_thread_plan(config: PlannerConfig):
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, shift_fill="hold"),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, final_success_weight=10.0),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, action_rate_weight=0.01),
+        preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, tail_frac=0.5),
     ],
     ids=[
         "spline",
@@ -698,6 +773,7 @@ def one_thread_plan(config: PlannerConfig):
         "icem+log+hold",
         "icem+log+final-success",
         "icem+log+action-rate",
+        "icem+log+tail",
     ],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):

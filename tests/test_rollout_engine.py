@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import dexterity  # noqa: F401
+from dexterity.envs.humanoid import HumanoidPlanningEnv
 from dexterity.sim.rollout import RolloutEngine
 from dexterity.sim.state import Snapshot, read_state
 
@@ -136,3 +137,52 @@ def test_foreign_snapshot_and_nan_are_refused():
             engine.rollout(env.get_state(), bad)
     with pytest.raises(ValueError, match="chunk must be at least 1"):
         RolloutEngine(env.task, chunk=0)
+
+
+def _rolled_whole(env_id: str = "EggCatchUnderarm-v0"):
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=2)
+    snapshot = env.get_state()
+    actions = np.random.default_rng(1).uniform(-1, 1, (6, 5, env.action_space.shape[0]))
+    with RolloutEngine(env.task, chunk=6, nthread=1) as engine:
+        whole = engine.rollout(snapshot, actions, record_states=True, residuals=True)
+    return env, snapshot, actions, whole
+
+
+@pytest.mark.parametrize(("chunk", "nthread"), [(4, 2), (6, 1)])
+def test_rows_started_part_way_equal_the_whole_rollout_and_count_only_their_steps(chunk, nthread):
+    env, snapshot, actions, whole = _rolled_whole()
+    begins = np.array([0, 1, 2, 4, 5, 3])  # the fifth row starts after its last step: nothing to simulate
+    starts = np.array([snapshot.state if b == 0 else whole.states[i, b - 1] for i, b in enumerate(begins)])
+    with RolloutEngine(env.task, chunk=chunk, nthread=nthread) as engine:
+        part = engine.rollout(snapshot, actions, True, True, starts=starts, start_steps=begins)
+        assert engine.steps_simulated == 5 + 4 + 3 + 1 + 0 + 2
+    simulated = np.arange(5)[None] >= begins[:, None]
+    for name in ("rewards", "success", "residuals", "states"):
+        np.testing.assert_array_equal(getattr(part, name)[simulated], getattr(whole, name)[simulated])
+    assert np.isnan(part.rewards[~simulated]).all() and np.isnan(part.states[~simulated]).all()
+    assert not part.success[~simulated].any() and not part.diverged.any()
+
+
+def test_part_way_starts_are_checked():
+    env, snapshot, actions, whole = _rolled_whole()
+    starts, begins = whole.states[:, 0], np.ones(6, dtype=int)
+    cases = [
+        ({"starts": starts}, "starts and start_steps go together"),
+        ({"starts": starts[:3], "start_steps": begins}, r"starts must be \(N, \d+\) for 6 rows"),
+        ({"starts": starts, "start_steps": begins + 0.0}, "start_steps must be 6 integers"),
+        ({"starts": starts, "start_steps": begins * 6}, r"start_steps must lie in \[0, 5\]"),
+        ({"starts": np.where(np.arange(starts.shape[1]) == 3, np.nan, starts), "start_steps": begins}, "NaN or inf"),
+    ]
+    with RolloutEngine(env.task, chunk=6, nthread=1) as engine:
+        for kwargs, message in cases:
+            with pytest.raises(ValueError, match=message):
+                engine.rollout(snapshot, actions, **kwargs)
+
+
+def test_a_task_that_reads_the_state_before_each_step_cannot_start_part_way():
+    env = HumanoidPlanningEnv()
+    env.reset(seed=0)
+    snapshot = env.get_state()
+    with RolloutEngine(env.task, chunk=1, nthread=1) as engine, pytest.raises(ValueError, match="xipos"):
+        engine.rollout(snapshot, np.zeros((1, 2, 17)), starts=snapshot.state[None], start_steps=np.ones(1, dtype=int))

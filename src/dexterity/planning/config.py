@@ -93,6 +93,15 @@ class PlannerConfig:
     """sigma_n grows linearly along the horizon to (1 + this) times at its end (DIAL-MPC)."""
     explore_frac: float = 0.0
     """Fraction of perturbed sequences drawn wide (sigma_i, dense) instead of narrow (MuJoCo MPC)."""
+    tail_frac: float = 0.0
+    """Fraction of each refilled population's perturbed sequences that keep their parent elite's
+    actions up to a random step (uniform over the horizon's steps after the first) and are perturbed
+    only after it; every refilled sequence that shares its parent's first steps is then rolled out
+    from the state the parent's rollout reached there, and an unperturbed elite copy is not rolled
+    out again at all (the score of a deterministic rollout is known). A tail-only sequence costs a
+    random fraction of the horizon, so a budget buys more sequences: the search per simulated step
+    grows, while the executed action is still chosen among whole sequences. One knot per step only,
+    and no lookahead (the parents' states are recorded over the horizon)."""
     lookahead: int = 0
     """Steps past the horizon over which each iteration's most promising rows (twice the elites,
     by their score over the horizon) are rolled out again; the elites, the best sequence and the
@@ -252,6 +261,12 @@ class PlannerConfig:
             problems.append(f"horizon_noise_growth must be non-negative, got {self.horizon_noise_growth}")
         if not 0.0 <= self.explore_frac <= 1.0:
             problems.append(f"explore_frac must lie in [0, 1], got {self.explore_frac}")
+        if not 0.0 <= self.tail_frac <= 1.0:
+            problems.append(f"tail_frac must lie in [0, 1], got {self.tail_frac}")
+        elif self.tail_frac and (self.knots or self.lookahead):
+            problems.append("tail_frac needs one knot per step (knots 0) and no lookahead")
+        elif self.tail_frac and min(self.horizon, self.transfer_horizon or self.horizon) < 2:
+            problems.append("tail_frac perturbs a sequence after its first step: it needs a horizon of 2 or more")
         for name in (
             "log_reward_weight",
             "residual_weight",
@@ -330,9 +345,11 @@ class PlannerConfig:
         return max(round(initial / self.population_decay**iteration), 2 * round(self.elite_frac * initial))
 
     def nominal_sim_steps(self, episode_steps: int) -> int:
-        """Environment steps an episode simulates when no plan stops early: sum_t N_i(t) N_t tau."""
+        """Environment steps an episode simulates when no plan stops early: sum_t N_i(t) N_t tau
+        (with ``tail_frac``, the expected steps when every perturbation changes a sequence's first
+        step it may change)."""
         carried = round(self.carry_frac * self.population) if self.carry_over else 0
-        total = 0
+        total = 0.0
         for t in range(episode_steps):
             steps, long = self.rollout_steps(t, episode_steps)
             parts = [self.population] if t == 0 or not carried else [carried, self.population - carried]
@@ -340,8 +357,19 @@ class PlannerConfig:
                 for p in filter(None, parts):
                     rows = self.population_at(p, i)
                     again = self.looked_ahead(rows, round(self.elite_frac * p)) if long > steps else 0
-                    total += rows * steps + again * long
-        return total
+                    if i and self.tail_frac:
+                        total += self._tail_refill_steps(rows, p, steps)
+                    else:
+                        total += rows * steps + again * long
+        return round(total)
+
+    def _tail_refill_steps(self, rows: int, initial: int, steps: int) -> float:
+        """Expected steps a refilled population of ``rows`` (of one that started with ``initial``) rolls
+        out with ``tail_frac``: nothing for the elites' copies, all ``steps`` for a whole perturbed
+        sequence, and for a tail-only one those from its random first perturbed step (1 to horizon - 1)."""
+        perturbed = rows - round(self.elite_frac * initial)
+        tail = float(np.mean([steps - min(first, steps) for first in range(1, self.horizon)]))
+        return perturbed * ((1 - self.tail_frac) * steps + self.tail_frac * tail)
 
     def rollout_steps(self, t: int, episode_steps: int) -> tuple[int, int]:
         """Steps rolled out at control step ``t``: over the horizon, and with the lookahead."""
@@ -373,6 +401,7 @@ SAMPLE_EFFICIENCY = (
     "elite_noise_floor",
     "horizon_noise_growth",
     "explore_frac",
+    "tail_frac",
     "lookahead",
     "shrink_horizon",
     "log_reward_weight",

@@ -16,7 +16,7 @@ from dexterity import portable
 from dexterity.coupling import couple_sequence
 from dexterity.planning.config import PlannerConfig
 from dexterity.planning.sampling import coloured_noise, interpolation_matrix, shift_matrix
-from dexterity.sim.rollout import RolloutEngine
+from dexterity.sim.rollout import RolloutEngine, RolloutResult
 from dexterity.sim.state import Snapshot, state_slices
 
 DROPPED_REWARD = np.finfo(np.float64).tiny
@@ -144,6 +144,11 @@ class Planner:
         self._final_column = episode_steps - 1  # the rollout step that is the episode's last, for the plan at t
         self._scoring = config  # what the current plan's rollouts are scored by, over its horizon
         self._rated = slice(None)  # the action dimensions the action rate counts
+        if config.tail_frac and getattr(engine.task, "fields_before", ()):
+            raise ValueError(
+                f"{type(engine.task).__name__} reads the state before each step, which a stored state does not"
+                " hold: plan it with tail_frac 0"
+            )
         if config.action_rate_dims == "bases":
             self._rated = getattr(engine.task, "base_actuators", None)
             if self._rated is None:
@@ -243,15 +248,22 @@ class Planner:
         previous: np.ndarray,
         has_previous: np.ndarray,
         steps: int | None = None,
-    ):
-        """Rollouts of the first ``steps`` steps of ``z``'s sequences (all of them by default)."""
+        parents: tuple[np.ndarray, RolloutResult, np.ndarray] | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, RolloutResult]:
+        """Rollouts of the first ``steps`` steps of ``z``'s sequences (all of them by default):
+        ``(actions, scores, result)``. ``parents``, ``(actions, result, parent row of each row)`` of
+        the last iteration's rollouts (``tail_frac``), lets each row start where it leaves its parent."""
         # a cubic spline can overshoot its knots: actions stay in [-1, 1] like every other plan's
         means = z if self._expand is None else np.clip(np.einsum("hk,nku->nhu", self._expand, z), -1.0, 1.0)
         actions = couple(means[:, :steps], previous, has_previous, self.config.beta)
-        start = time.perf_counter()
-        result = self.engine.rollout(snapshot, actions, residuals=bool(self._scoring.residual_weight))
-        self._rollout_seconds += time.perf_counter() - start
-        self._simulated += actions.shape[0] * actions.shape[1]
+        residuals = bool(self._scoring.residual_weight)
+        if parents is None:
+            record = bool(self.config.tail_frac)  # the states the next iteration's rows may start from
+            result = self._rollout(snapshot, actions, record_states=record, residuals=residuals)
+            simulated = actions.shape[0] * actions.shape[1]
+        else:
+            result, simulated = self._rollout_from_parents(snapshot, actions, residuals, *parents)
+        self._simulated += simulated
         row_scores = scores(
             result.rewards,
             result.success,
@@ -264,7 +276,46 @@ class Planner:
             if self._scoring.action_rate_weight
             else None,
         )
-        return actions, row_scores, result.success
+        return actions, row_scores, result
+
+    def _rollout(self, snapshot: Snapshot, actions: np.ndarray, **options: object) -> RolloutResult:
+        """The engine's rollout, its time counted as the rollouts' (the rest of a plan is overhead)."""
+        start = time.perf_counter()
+        result = self.engine.rollout(snapshot, actions, **options)
+        self._rollout_seconds += time.perf_counter() - start
+        return result
+
+    def _rollout_from_parents(
+        self, snapshot: Snapshot, actions: np.ndarray, residuals: bool, theirs: np.ndarray, parent: RolloutResult,
+        rows: np.ndarray,
+    ) -> tuple[RolloutResult, int]:  # fmt: skip
+        """Rollouts of ``actions`` that simulate only the steps after each row's first ``shared`` ones,
+        those equal to its parent's (row ``rows[i]`` of ``theirs``): those are taken from the parent's
+        rollout, bit for bit what rolling them out again would give. A diverged parent shares nothing."""
+        tau = actions.shape[1]
+        shared = np.cumprod(np.all(actions == theirs[rows], axis=2), axis=1).sum(axis=1)
+        shared[parent.diverged[rows]] = 0
+        starts = np.where(shared[:, None] > 0, parent.states[rows, np.maximum(shared - 1, 0)], snapshot.state[None])
+        tail = self._rollout(
+            snapshot, actions, record_states=True, residuals=residuals, starts=starts, start_steps=shared
+        )
+        inherited = np.arange(tau)[None] < shared[:, None]
+
+        def joined(mine: np.ndarray | None, its: np.ndarray | None) -> np.ndarray | None:
+            if mine is None:
+                return None
+            where = inherited if mine.ndim == 2 else inherited[:, :, None]
+            return np.where(where, its[rows], mine)
+
+        result = RolloutResult(
+            joined(tail.rewards, parent.rewards),
+            joined(tail.success, parent.success),
+            joined(tail.terminated, parent.terminated),
+            tail.diverged,
+            joined(tail.states, parent.states),
+            joined(tail.residuals, parent.residuals),
+        )
+        return result, int((tau - shared).sum())
 
     def _noise(self, shape: tuple[int, ...]) -> np.ndarray:
         """Unit Gaussian noise over ``(rows, knots, nu)``, white or coloured along the knots."""
@@ -301,6 +352,15 @@ class Planner:
             wide = self.rng.random(z.shape[0]) < c.explore_frac
             noise[wide] = c.sigma_init * self._noise((int(wide.sum()), *z.shape[1:]))
         return np.clip(z + noise, -1.0, 1.0)
+
+    def _tails_only(self, unperturbed: np.ndarray, perturbed: np.ndarray) -> np.ndarray:
+        """``perturbed`` with a ``tail_frac`` share of its rows given back their ``unperturbed`` knots
+        before a random one (1 to knots - 1): sequences changed only after their first steps."""
+        rows = len(perturbed)
+        tail = self.rng.random(rows) < self.config.tail_frac
+        first = self.rng.integers(1, self.knots, size=rows)
+        kept = tail[:, None] & (np.arange(self.knots)[None] < first[:, None])
+        return np.where(kept[:, :, None], unperturbed, perturbed)
 
     def _initial_populations(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """``(z, previous action, has previous action)`` of the carried population (if any) and the fresh one."""
@@ -361,9 +421,11 @@ class Planner:
         n_elites = [round(c.elite_frac * size) for size in initial_sizes]
         extra = min(self.bank, iterations) if c.budget_bank else 0
         best_score, best_row, history, stale = -np.inf, None, [], 0
+        parents = None  # with tail_frac: the last iteration's rollouts and each row's parent among them
         while True:
             z, previous, has_previous = (np.concatenate(parts) for parts in zip(*populations))
-            actions, row_scores, success = self._evaluate(snapshot, z, previous, has_previous, steps)
+            actions, row_scores, result = self._evaluate(snapshot, z, previous, has_previous, steps, parents)
+            success = result.success
             rows = np.arange(len(z))  # the row of z behind each entry of actions, row_scores and success
             ranking = row_scores  # what the elites are chosen by, a score per row of z
             if long > steps:
@@ -386,19 +448,23 @@ class Planner:
                 break
             if done >= iterations + (extra if stale == 0 else 0):  # the bank extends only a plan still improving
                 break
-            offset, refilled = 0, []
+            offset, refilled, parent_rows = 0, [], []
             for (part_z, part_previous, part_has), initial, n_elite in zip(populations, initial_sizes, n_elites):
                 part_scores = ranking[offset : offset + len(part_z)]
-                offset += len(part_z)
                 elites = np.argsort(-part_scores, kind="stable")[:n_elite]
                 copies = np.resize(elites, c.population_at(initial, done))
+                parent_rows.append(offset + copies)
+                offset += len(part_z)
                 new_z, elite_z = part_z[copies], part_z[elites]
                 spread = elite_z.std(axis=0) if c.elite_noise_floor else None
-                new_z[n_elite:] = self._perturb(new_z[n_elite:], done, spread=spread)
+                perturbed = self._perturb(new_z[n_elite:], done, spread=spread)
+                new_z[n_elite:] = self._tails_only(new_z[n_elite:], perturbed) if c.tail_frac else perturbed
                 if c.elite_mean and len(new_z) > n_elite:  # after the noise: the random stream is unchanged
                     new_z[n_elite] = elite_z.mean(axis=0)
                 refilled.append((new_z, part_previous[copies], part_has[copies]))
             populations = refilled
+            if c.tail_frac:
+                parents = (actions, result, np.concatenate(parent_rows))
         if best_row is None:
             raise RuntimeError("every rollout diverged: the simulation is unstable from this state")
         if c.budget_bank:
@@ -417,8 +483,8 @@ class Planner:
             rows.append(start + order[: self.config.looked_ahead(size, n_elite)])
             start += size
         rows = np.concatenate(rows)
-        actions, scores, success = self._evaluate(snapshot, z[rows], previous[rows], has_previous[rows], steps)
-        return rows, actions, scores, success
+        actions, scores, result = self._evaluate(snapshot, z[rows], previous[rows], has_previous[rows], steps)
+        return rows, actions, scores, result.success
 
     def _mppi(self, snapshot: Snapshot, iterations: int):
         c = self.config

@@ -99,10 +99,24 @@ class RolloutEngine:
         self._batch = None  # type: ignore[assignment]
 
     def rollout(
-        self, snapshot: Snapshot, actions: np.ndarray, record_states: bool = False, residuals: bool = False
+        self,
+        snapshot: Snapshot,
+        actions: np.ndarray,
+        record_states: bool = False,
+        residuals: bool = False,
+        starts: np.ndarray | None = None,
+        start_steps: np.ndarray | None = None,
     ) -> RolloutResult:
-        """Run every row of ``actions (N, tau, nu)`` (environment actions) from ``snapshot``."""
+        """Run every row of ``actions (N, tau, nu)`` (environment actions) from ``snapshot``.
+
+        With ``starts (N, nstate)`` and ``start_steps (N,)``, row ``i`` is simulated only from step
+        ``start_steps[i]`` on, from the integration state ``starts[i]`` (the state an earlier rollout
+        recorded after step ``start_steps[i] - 1`` of the same actions): its steps are then those of
+        the whole rollout bit for bit, and only they are simulated and counted. Its results before
+        that step are NaN (rewards, residuals, states) and false: the caller holds them.
+        """
         actions = self._checked(snapshot, actions)
+        begins = self._checked_starts(starts, start_steps, actions.shape[:2])
         if residuals and not hasattr(self.task, "residual"):
             raise ValueError(f"{type(self.task).__name__} defines no residual: plan it with residual_weight 0")
         n, tau, _ = actions.shape
@@ -114,25 +128,43 @@ class RolloutEngine:
             rows = slice(start, min(start + self.chunk, n))
             chunk_out = {key: value[rows] for key, value in out.items()}
             chunk_states = None if states is None else states[rows]
-            self._run_chunk(snapshot, actions[rows], chunk_out, diverged[rows], chunk_states)
-        self.steps_simulated += n * tau
+            chunk_starts = None if begins is None else (starts[rows], begins[rows])
+            self._run_chunk(snapshot, actions[rows], chunk_out, diverged[rows], chunk_states, chunk_starts)
+        if begins is None:
+            self.steps_simulated += n * tau
+        else:
+            self.steps_simulated += int((tau - begins).sum())
+            before = np.arange(tau)[None] < begins[:, None]
+            for value in (*out.values(), *([] if states is None else [states])):
+                value[before] = np.nan
         return RolloutResult(
-            out["rewards"], out["success"], out["terminated"] > 0, diverged, states, out.get("residuals")
+            out["rewards"],
+            np.where(np.isnan(out["success"]), 0.0, out["success"]),
+            out["terminated"] > 0,
+            diverged,
+            states,
+            out.get("residuals"),
         )
 
-    def _run_chunk(self, snapshot, actions, out, diverged, states) -> None:
+    def _run_chunk(self, snapshot, actions, out, diverged, states, starts=None) -> None:
         batch, m, task = self._batch, len(actions), self.task
         ids = None if m == self.chunk else np.arange(m)
-        batch.state[:m] = snapshot.state
+        batch.state[:m] = snapshot.state if starts is None else starts[0]
         goal = snapshot.goal if snapshot.goal.size else None
         if task.fields_before:
             batch.forward(ids)  # derived fields at the snapshot, as set_state leaves them
         before = {name: self._fields[name][:m].copy() for name in task.fields_before}
         for step in range(actions.shape[1]):
+            stepped = ids
+            if starts is not None:  # only the rows begun by this step (the rest keep their start state)
+                begun = starts[1] <= step
+                if not begun.any():
+                    continue
+                stepped = stepped if begun.all() else np.flatnonzero(begun)
             warnings = batch.warning[:m, :, _MJ_WARNING_NUMBER].sum(axis=1)
             self._ctrl[:m] = task.controls(actions[:, step])
             try:
-                batch.step(ids, nstep=task.n_substeps)
+                batch.step(stepped, nstep=task.n_substeps)
             except mujoco.batch.SimulationError as error:
                 diverged[error.ids] = True
             now = {name: field[:m] for name, field in self._fields.items()}
@@ -145,6 +177,30 @@ class RolloutEngine:
             diverged |= ~(np.isfinite(now["qpos"]).all(axis=1) & np.isfinite(now["qvel"]).all(axis=1))
             if states is not None:
                 states[:, step] = batch.state[:m]
+
+    def _checked_starts(self, starts, start_steps, shape: tuple[int, int]) -> np.ndarray | None:
+        """``start_steps`` as integers, after checking both against ``(N, tau)``; None if not given."""
+        if starts is None and start_steps is None:
+            return None
+        if starts is None or start_steps is None:
+            raise ValueError("starts and start_steps go together: each row's state and the step it starts at")
+        if self.task.fields_before:
+            raise ValueError(
+                f"{type(self.task).__name__} reads {', '.join(self.task.fields_before)} from before each step,"
+                " which a stored state does not hold: its rollouts cannot start part-way"
+            )
+        n, tau = shape
+        nstate = state_size(self.task.model)
+        if np.shape(starts) != (n, nstate):
+            raise ValueError(f"starts must be (N, {nstate}) for {n} rows, got shape {np.shape(starts)}")
+        begins = np.asarray(start_steps)
+        if begins.shape != (n,) or not np.issubdtype(begins.dtype, np.integer):
+            raise ValueError(f"start_steps must be {n} integers, got {begins.dtype} of shape {begins.shape}")
+        if np.any(begins < 0) or np.any(begins > tau):
+            raise ValueError(f"start_steps must lie in [0, {tau}], got {begins.min()}..{begins.max()}")
+        if not np.isfinite(starts).all():
+            raise ValueError("starts hold NaN or inf")
+        return begins
 
     def _checked(self, snapshot: Snapshot, actions: np.ndarray) -> np.ndarray:
         actions = np.asarray(actions, dtype=np.float64)
