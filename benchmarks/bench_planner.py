@@ -46,17 +46,21 @@ def overhead(spec: str, repeats: int) -> dict:
     env = make_planning_env(ENV_ID)
     env.reset(seed=0)
     snapshot = env.get_state()
-    shares = []
+    shares, step_costs = [], []
     with RolloutEngine(env.task, chunk=min(config.population, 1024)) as engine:
         planner = Planner(config, engine, 50, np.random.default_rng(0))
         for t in range(repeats):
             _, stats = planner.plan(snapshot, 25 + t)  # mid-episode: the schedule's typical iterations
             shares.append(1.0 - stats.rollout_seconds / stats.seconds)
+            step_costs.append(stats.seconds / stats.simulated_steps)
     return {
         "preset": spec,
         "population": config.population,
         "overhead_fraction": float(np.median(shares)),
         "shares": shares,
+        # wall time per simulated step, all of a plan's work included: comparable between presets
+        # only within one run (load moves it), where it shows what an option adds per step it saves
+        "seconds_per_sim_step": float(np.median(step_costs)),
     }
 
 
@@ -68,7 +72,12 @@ def main() -> None:
     results = []
     for spec in PRESETS:
         results.append(overhead(spec, repeats))
-        print(f"{spec:60s} overhead {results[-1]['overhead_fraction']:.2%} of a planning step", flush=True)
+        result = results[-1]
+        print(
+            f"{spec:60s} overhead {result['overhead_fraction']:.2%} of a planning step,"
+            f" {1e6 * result['seconds_per_sim_step']:.0f} us a simulated step",
+            flush=True,
+        )
     path = write_results("planner", {"method": __doc__.strip(), "env_id": ENV_ID, "target": 0.05, "presets": results})
     print(f"written {path}")
 

@@ -19,6 +19,8 @@ horizon the closest rotation and distance to the goal and the steps that pass th
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import sys
 from dataclasses import dataclass
 
@@ -76,17 +78,32 @@ def probe(path: str, arm: str, step: int, nthread: int = 1) -> Probe:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("episodes", nargs="+")
-    parser.add_argument("--step", type=int, required=True, help="plan at this step, from the state before it")
+    parser.add_argument(
+        "--step", type=int, nargs="+", required=True, help="plan at these steps, each from the state before it"
+    )
     parser.add_argument("--arms", nargs="*", default=[], help="overrides of each episode's configuration")
+    parser.add_argument(
+        "--without-base", action="store_true", help="only the arms, not the episode's own configuration"
+    )
+    parser.add_argument("--json", help="also write every probe to this file, as a list of objects")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
+    arms = args.arms if args.without_base else [BASE, *args.arms]
+    if not arms:
+        parser.error("--without-base needs --arms")
+    probes = []
     for path in args.episodes:
-        for arm in (BASE, *args.arms):
-            try:
-                print(probe(path, arm, args.step, args.threads).line(), flush=True)
-            except ValueError as error:
-                print(f"error: {path}, {arm}: {error}", file=sys.stderr)
-                return 2
+        for step in args.step:
+            for arm in arms:
+                try:
+                    probes.append(probe(path, arm, step, args.threads))
+                except ValueError as error:
+                    print(f"error: {path}, {arm}: {error}", file=sys.stderr)
+                    return 2
+                print(probes[-1].line(), flush=True)
+                if args.json:  # rewritten after every probe, so an interrupted run keeps what it measured
+                    with open(args.json, "w") as out:
+                        json.dump([dataclasses.asdict(p) for p in probes], out, indent=1)
     return 0
 
 
