@@ -45,13 +45,17 @@ class Probe:
     success: list[bool]
     rotations: list[float]  # the worst object's, after each executed step
     distances: list[float]
+    # how many different first steps the plan's kept elites hold (keep_elites of them; 0 when it
+    # keeps none): a search that improves only the later steps ends with its elites agreeing on it
+    distinct_first_steps: int
 
     def line(self) -> str:
         return (f"{self.env_id} seed {self.seed} from step {self.step}, {self.arm}: "
                 f"{self.simulated_steps / 1e3:.0f} k steps, best score {self.best_score:.2f}; over "
                 f"{len(self.rewards)} steps executed: rotation {self.rotations[0]:.2f} after the first, at best "
                 f"{min(self.rotations):.2f} rad, distance at best {min(self.distances) * 100:.1f} cm, "
-                f"{sum(self.success)} steps succeed")  # fmt: skip
+                f"{sum(self.success)} steps succeed; its kept elites hold "
+                f"{self.distinct_first_steps} first steps")  # fmt: skip
 
 
 def probe(path: str, arm: str, step: int, nthread: int = 1) -> Probe:
@@ -71,8 +75,10 @@ def probe(path: str, arm: str, step: int, nthread: int = 1) -> Probe:
             success.append(bool(info["is_success"]))
             distances.append(distance)
             rotations.append(rotation)
+        elites = planner.previous_elites
+        distinct = 0 if elites is None else len(np.unique(elites[:, 0], axis=0))
     return Probe(demo.env_id, demo.seed, step, arm, int(stats.simulated_steps), float(stats.best_scores[-1]),
-                 rewards, success, rotations, distances)  # fmt: skip
+                 rewards, success, rotations, distances, distinct)  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -141,4 +141,7 @@ def test_the_search_probe_executes_the_very_sequence_its_plan_scored(episode, lo
         result = script.probe(str(episode), arm, 2)
         assert len(result.rewards) == CONFIG.horizon and result.arm == arm
         assert sum(result.rewards) + sum(result.success) == pytest.approx(result.best_score, rel=1e-9, abs=1e-12)
+        assert result.distinct_first_steps == 0  # quick keeps no elites
     assert result.simulated_steps == 30 * 2 * CONFIG.horizon
+    kept = script.probe(str(episode), "population=40+keep_elites=2", 2)
+    assert kept.distinct_first_steps in (1, 2)  # two elites kept: they start alike or not
