@@ -667,6 +667,44 @@ def test_tail_budget_counts_free_elite_copies_and_the_expected_tail():
     assert sum(demo.plan_sim_steps) < 0.8 * episode.with_overrides(tail_frac=0.0).nominal_sim_steps(5)
 
 
+def test_elites_per_first_step_passes_over_rows_whose_first_step_enough_elites_hold():
+    p = planner(ScriptedEngine(), elites_per_first_step=1)
+    z = np.zeros((6, 4, NU))
+    z[:, 0, 0] = [0.1, 0.1, 0.2, 0.1, 0.3, 0.2]  # three first steps; rows 0, 1 and 3 share one
+    z[:, 1:, 1] = np.arange(6)[:, None]  # the later steps all differ
+    row_scores = np.array([6.0, 5.0, 4.0, 3.0, 2.0, 1.0])
+    np.testing.assert_array_equal(p._elites(z, row_scores, 3), [0, 2, 4])  # rows 1 and 3 passed over
+    np.testing.assert_array_equal(p._elites(z, row_scores, 4), [0, 2, 4, 1])  # too few first steps left
+    two = planner(ScriptedEngine(), elites_per_first_step=2)
+    np.testing.assert_array_equal(two._elites(z, row_scores, 3), [0, 1, 2])
+    uncapped = planner(ScriptedEngine())
+    np.testing.assert_array_equal(uncapped._elites(z, row_scores, 3), [0, 1, 2])
+
+
+def test_tail_only_plans_capped_at_one_elite_per_first_step_keep_searching_the_executed_step():
+    env = gym.make("EggCatchUnderarm-v0").unwrapped
+    env.reset(seed=0)
+    settings = {"horizon": 6, "population": 100, "iterations": 4, "tail_frac": 1.0, "patience": 0,
+                "stop_when_held": False, "budget_bank": False}  # fmt: skip
+    first_steps = {}
+    with RolloutEngine(env.task, chunk=64, nthread=1) as engine:
+        for cap in (0, 1):
+            p = Planner(preset("icem", elites_per_first_step=cap, **settings), engine, 50, np.random.default_rng(0))
+            first_steps[cap] = seen = []
+            chosen = p._elites
+
+            def counted(z, row_scores, n, chosen=chosen, seen=seen):
+                kept = chosen(z, row_scores, n)
+                seen.append(len(np.unique(z[kept, 0], axis=0)))  # the first steps the elites hold
+                return kept
+
+            p._elites = counted
+            p.plan(env.get_state(), 0)
+    # every row perturbed only after its first step: uncapped, the elites soon share their parents'
+    # few first steps; capped, each of the 5 elites holds its own
+    assert min(first_steps[0]) < 5 and first_steps[1] == [5] * len(first_steps[1])
+
+
 def test_a_task_that_reads_the_state_before_each_step_is_refused_tail_only_sequences():
     env = HumanoidPlanningEnv()
     with RolloutEngine(env.task, chunk=2, nthread=1) as engine, pytest.raises(ValueError, match="tail_frac 0"):
@@ -732,6 +770,8 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"action_rate_weight": 0.01, "action_rate_dims": "fingers"}, "action_rate_dims must be one of all, bases"),
         ({"action_rate_dims": "bases"}, "it needs action_rate_weight > 0"),
         ({"tail_frac": 1.5}, r"tail_frac must lie in \[0, 1\]"),
+        ({"elites_per_first_step": -1}, "elites_per_first_step must be non-negative"),
+        ({"method": "mppi", "elites_per_first_step": 1}, "apply to TOPDM only"),
         ({"tail_frac": 0.5, "knots": 4}, r"needs one knot per step \(knots 0\)"),
         ({"tail_frac": 0.5, "lookahead": 2}, "and no lookahead"),
         ({"tail_frac": 0.5, "horizon": 1}, "needs a horizon of 2 or more"),
@@ -762,6 +802,7 @@ def one_thread_plan(config: PlannerConfig):
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, final_success_weight=10.0),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, action_rate_weight=0.01),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, tail_frac=0.5),
+        preset("icem", horizon=3, population=100, iterations=2, tail_frac=0.5, elites_per_first_step=1),
     ],
     ids=[
         "spline",
@@ -774,6 +815,7 @@ def one_thread_plan(config: PlannerConfig):
         "icem+log+final-success",
         "icem+log+action-rate",
         "icem+log+tail",
+        "icem+tail+first-step-cap",
     ],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):

@@ -102,6 +102,13 @@ class PlannerConfig:
     random fraction of the horizon, so a budget buys more sequences: the search per simulated step
     grows, while the executed action is still chosen among whole sequences. One knot per step only,
     and no lookahead (the parents' states are recorded over the horizon)."""
+    elites_per_first_step: int = 0
+    """Above 0, at most this many of a population's elites may share a first step: the elites are the
+    best rows in rank order, passing over a row whose first step that many elites already hold. With
+    ``tail_frac`` the tail-only rows, which keep their parent's first step and change less of its
+    rollout, win the selection: a plan's kept elites end holding 1-3 different first steps where
+    the reference's hold all 5, so the step that is executed is searched by the first iterations
+    only, however much the later steps improve. 0: the elites are the best rows."""
     lookahead: int = 0
     """Steps past the horizon over which each iteration's most promising rows (twice the elites,
     by their score over the horizon) are rolled out again; the elites, the best sequence and the
@@ -291,6 +298,8 @@ class PlannerConfig:
             problems.append("transfer_horizon needs one knot per step (knots 0): knots are fixed to one horizon")
         if self.patience < 0 or self.keep_elites < 0 or self.lookahead < 0:
             problems.append("patience, keep_elites and lookahead must be non-negative")
+        if self.elites_per_first_step < 0:
+            problems.append(f"elites_per_first_step must be non-negative (0: no cap), got {self.elites_per_first_step}")
         if self.budget_bank and self.patience == 0:
             problems.append("budget_bank needs patience > 0: without it no plan stops early to save iterations")
         if self.method == "mppi" and self.uses_sample_efficiency_options:
@@ -402,6 +411,7 @@ SAMPLE_EFFICIENCY = (
     "horizon_noise_growth",
     "explore_frac",
     "tail_frac",
+    "elites_per_first_step",
     "lookahead",
     "shrink_horizon",
     "log_reward_weight",

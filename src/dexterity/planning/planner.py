@@ -451,7 +451,7 @@ class Planner:
             offset, refilled, parent_rows = 0, [], []
             for (part_z, part_previous, part_has), initial, n_elite in zip(populations, initial_sizes, n_elites):
                 part_scores = ranking[offset : offset + len(part_z)]
-                elites = np.argsort(-part_scores, kind="stable")[:n_elite]
+                elites = self._elites(part_z, part_scores, n_elite)
                 copies = np.resize(elites, c.population_at(initial, done))
                 parent_rows.append(offset + copies)
                 offset += len(part_z)
@@ -473,6 +473,22 @@ class Planner:
             self.previous_elites = z[np.argsort(-ranking, kind="stable")[: c.keep_elites]].copy()
         best_z, best_actions, _ = best_row
         return best_actions[0].copy(), best_z, np.array(history)
+
+    def _elites(self, z: np.ndarray, row_scores: np.ndarray, n_elite: int) -> np.ndarray:
+        """The rows of ``z`` kept as elites: the best ``n_elite`` by ``row_scores``, at most
+        ``elites_per_first_step`` of them with one first step (config) while other first steps are
+        left; if too few are, the best of the rows passed over make up the number."""
+        order = np.argsort(-row_scores, kind="stable")
+        cap = self.config.elites_per_first_step
+        if not cap:
+            return order[:n_elite]
+        _, first_step = np.unique(z[order, 0], axis=0, return_inverse=True)
+        held = np.zeros(first_step.max() + 1, dtype=int)
+        under_cap = np.zeros(len(order), dtype=bool)
+        for rank, step in enumerate(first_step.ravel()):
+            under_cap[rank] = held[step] < cap
+            held[step] += under_cap[rank]
+        return np.concatenate([order[under_cap], order[~under_cap]])[:n_elite]
 
     def _look_ahead(self, snapshot, z, previous, has_previous, scores_over_horizon, sizes, n_elites, steps):
         """The rows of ``z`` worth a longer look (each part's best ``2 x elites`` over the horizon),
