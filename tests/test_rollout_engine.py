@@ -52,14 +52,22 @@ def test_engine_equals_sequential_env_steps(env_id, chunk, nthread):
     assert not result.diverged.any()
 
 
+def rolled_with_states(env_id: str, reset_seed: int, action_seed: int, rows: int, steps: int, chunk: int = 2):
+    """``(env, snapshot, actions, result)``: uniform random actions rolled out from a reset, states
+    and residuals recorded."""
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=reset_seed)
+    snapshot = env.get_state()
+    actions = np.random.default_rng(action_seed).uniform(-1, 1, (rows, steps, env.action_space.shape[0]))
+    with RolloutEngine(env.task, chunk=chunk, nthread=1) as engine:
+        result = engine.rollout(snapshot, actions, record_states=True, residuals=True)
+    return env, snapshot, actions, result
+
+
 @pytest.mark.parametrize("env_id", ["EggCatchUnderarm-v0", "TwoEggCatchUnderArm-v0"])
 def test_residuals_are_each_steps_distances_from_success_in_tolerances(env_id):
-    env = gym.make(env_id).unwrapped
-    env.reset(seed=1)
-    snapshot = env.get_state()
-    actions = np.random.default_rng(2).uniform(-1, 1, (3, 4, env.action_space.shape[0]))
+    env, snapshot, actions, result = rolled_with_states(env_id, reset_seed=1, action_seed=2, rows=3, steps=4)
     with RolloutEngine(env.task, chunk=2, nthread=1) as engine:
-        result = engine.rollout(snapshot, actions, record_states=True, residuals=True)
         plain = engine.rollout(snapshot, actions)
     np.testing.assert_array_equal(result.rewards, plain.rewards)  # asking for residuals changes nothing else
     assert plain.residuals is None
@@ -139,19 +147,11 @@ def test_foreign_snapshot_and_nan_are_refused():
         RolloutEngine(env.task, chunk=0)
 
 
-def _rolled_whole(env_id: str = "EggCatchUnderarm-v0"):
-    env = gym.make(env_id).unwrapped
-    env.reset(seed=2)
-    snapshot = env.get_state()
-    actions = np.random.default_rng(1).uniform(-1, 1, (6, 5, env.action_space.shape[0]))
-    with RolloutEngine(env.task, chunk=6, nthread=1) as engine:
-        whole = engine.rollout(snapshot, actions, record_states=True, residuals=True)
-    return env, snapshot, actions, whole
-
-
 @pytest.mark.parametrize(("chunk", "nthread"), [(4, 2), (6, 1)])
 def test_rows_started_part_way_equal_the_whole_rollout_and_count_only_their_steps(chunk, nthread):
-    env, snapshot, actions, whole = _rolled_whole()
+    env, snapshot, actions, whole = rolled_with_states(
+        "EggCatchUnderarm-v0", reset_seed=2, action_seed=1, rows=6, steps=5
+    )
     begins = np.array([0, 1, 2, 4, 5, 3])  # the fifth row starts after its last step: nothing to simulate
     starts = np.array([snapshot.state if b == 0 else whole.states[i, b - 1] for i, b in enumerate(begins)])
     with RolloutEngine(env.task, chunk=chunk, nthread=nthread) as engine:
@@ -165,7 +165,9 @@ def test_rows_started_part_way_equal_the_whole_rollout_and_count_only_their_step
 
 
 def test_part_way_starts_are_checked():
-    env, snapshot, actions, whole = _rolled_whole()
+    env, snapshot, actions, whole = rolled_with_states(
+        "EggCatchUnderarm-v0", reset_seed=2, action_seed=1, rows=6, steps=5
+    )
     starts, begins = whole.states[:, 0], np.ones(6, dtype=int)
     cases = [
         ({"starts": starts}, "starts and start_steps go together"),
