@@ -135,15 +135,12 @@ class RolloutEngine:
         else:
             self.steps_simulated += int((tau - begins).sum())
             before = np.arange(tau)[None] < begins[:, None]
-            for value in (*out.values(), *([] if states is None else [states])):
-                value[before] = np.nan
+            for key, value in out.items():
+                value[before] = 0.0 if key in ("success", "terminated") else np.nan
+            if states is not None:
+                states[before] = np.nan
         return RolloutResult(
-            out["rewards"],
-            np.where(np.isnan(out["success"]), 0.0, out["success"]),
-            out["terminated"] > 0,
-            diverged,
-            states,
-            out.get("residuals"),
+            out["rewards"], out["success"], out["terminated"] > 0, diverged, states, out.get("residuals")
         )
 
     def _run_chunk(self, snapshot, actions, out, diverged, states, starts=None) -> None:
