@@ -19,16 +19,15 @@ horizon the closest rotation and distance to the goal and the steps that pass th
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import sys
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from dexterity.coupling import couple_sequence
 from dexterity.data.demonstration import load_demonstration
 from dexterity.experiments.tail import BASE, arm_config, restored_run, worst_pose_errors
+from dexterity.files import atomic_write_json
 
 
 @dataclass(frozen=True)
@@ -108,8 +107,7 @@ def main(argv: list[str] | None = None) -> int:
                     return 2
                 print(probes[-1].line(), flush=True)
                 if args.json:  # rewritten after every probe, so an interrupted run keeps what it measured
-                    with open(args.json, "w") as out:
-                        json.dump([dataclasses.asdict(p) for p in probes], out, indent=1)
+                    atomic_write_json(args.json, [asdict(p) for p in probes])
     return 0
 
 
