@@ -28,6 +28,21 @@ def test_a_run_with_kept_elites_and_a_bank_resumes_to_the_same_demonstration(tmp
     np.testing.assert_array_equal(resumed.plan_sim_steps, uninterrupted.plan_sim_steps)
 
 
+@pytest.mark.parametrize("step", [2, 3], ids=["after-a-plans-last-action", "between-a-plans-actions"])
+def test_a_run_replanning_every_second_step_resumes_to_the_same_demonstration(tmp_path, ctrl_c_at_step, step):
+    every_second = preset("icem", horizon=3, population=100, iterations=2, replan_every=2)
+    uninterrupted = plan_episode("PenHandOver-v0", every_second, 3, 5, progress=False, nthread=1)
+    assert [len(scores) > 0 for scores in uninterrupted.plan_best_scores] == [True, False, True, False, True]
+    checkpoint = tmp_path / "run.npz"
+    with ctrl_c_at_step(step):
+        plan_episode("PenHandOver-v0", every_second, 3, 5, checkpoint, nthread=1, progress=False)
+    meta = json.loads(str(load_demonstration(checkpoint).checkpoint["checkpoint_planner"]))
+    assert len(meta["pending"]) == step - 2 and meta["offset"] == 4 - step  # what is left of the plan at step 2
+    resumed = plan_episode("PenHandOver-v0", every_second, 3, 5, checkpoint, nthread=1, progress=False)
+    np.testing.assert_array_equal(resumed.actions, uninterrupted.actions)
+    np.testing.assert_array_equal(resumed.plan_sim_steps, uninterrupted.plan_sim_steps)
+
+
 @pytest.fixture()
 def checkpoint_file(tmp_path):
     path = tmp_path / "run.npz"
@@ -61,3 +76,20 @@ def test_a_damaged_checkpoint_is_refused_naming_the_field(checkpoint_file, chang
     with pytest.raises(DemonstrationError, match=message) as error:
         load_demonstration(checkpoint_file)
     assert str(checkpoint_file) in str(error.value)
+
+
+@pytest.mark.parametrize(
+    ("meta", "message"),
+    [
+        ({"offset": 0}, "offset must be a whole number >= 1"),
+        ({"offset": True}, "offset must be a whole number >= 1"),
+        ({"pending": [[2.0] * 40]}, "pending must be a list of actions, each 40 finite numbers in"),
+        ({"pending": [[0.0] * 39]}, "pending must be a list of actions, each 40 finite numbers in"),
+    ],
+)
+def test_a_damaged_replanning_state_is_refused_naming_the_field(checkpoint_file, meta, message):
+    with np.load(checkpoint_file) as archive:
+        planner_state = json.loads(str(archive["checkpoint_planner"]))
+    rewrite(checkpoint_file, checkpoint_planner=np.array(json.dumps({**planner_state, **meta})))
+    with pytest.raises(DemonstrationError, match=message):
+        load_demonstration(checkpoint_file)

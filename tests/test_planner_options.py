@@ -11,7 +11,7 @@ import pytest
 
 from dexterity.envs.humanoid import HumanoidPlanningEnv
 from dexterity.planning.config import PRESETS, SAMPLE_EFFICIENCY, PlannerConfig, preset, scaled_to_budget
-from dexterity.planning.planner import Planner, action_changes, scores
+from dexterity.planning.planner import Planner, action_changes, couple, scores
 from dexterity.planning.runner import plan_episode
 from dexterity.sim.rollout import RolloutEngine, RolloutResult
 from dexterity.sim.state import Snapshot
@@ -776,6 +776,9 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"tail_frac": 0.5, "lookahead": 2}, "and no lookahead"),
         ({"tail_frac": 0.5, "horizon": 1}, "needs a horizon of 2 or more"),
         ({"method": "mppi", "tail_frac": 0.5}, "apply to TOPDM only"),
+        ({"replan_every": 0}, "replan_every must be at least 1"),
+        ({"replan_every": 21}, "executes more actions than a plan of horizon 20 holds"),
+        ({"method": "mppi", "replan_every": 2}, "apply to TOPDM only"),
     ],
 )
 def test_impossible_option_settings_are_refused_with_the_reason(settings, message):
@@ -803,6 +806,7 @@ def one_thread_plan(config: PlannerConfig):
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, action_rate_weight=0.01),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, tail_frac=0.5),
         preset("icem", horizon=3, population=100, iterations=2, tail_frac=0.5, elites_per_first_step=1),
+        preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, replan_every=2),
     ],
     ids=[
         "spline",
@@ -816,6 +820,7 @@ def one_thread_plan(config: PlannerConfig):
         "icem+log+action-rate",
         "icem+log+tail",
         "icem+tail+first-step-cap",
+        "icem+log+replan-every-2",
     ],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):
@@ -823,3 +828,53 @@ def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, th
     demo = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=threads)
     np.testing.assert_array_equal(demo.actions, reference.actions)
     np.testing.assert_array_equal(demo.plan_sim_steps, reference.plan_sim_steps)
+
+
+def test_replanning_every_k_steps_plans_at_those_steps_and_executes_each_plans_first_k_actions():
+    k, steps = 3, 8
+    config = preset("icem", horizon=4, population=100, iterations=2, replan_every=k, patience=0, stop_when_held=False,
+                    budget_bank=False)  # fmt: skip
+    assert config.planned_steps(steps) == [0, 3, 6]
+    env = gym.make("PenHandOver-v0").unwrapped
+    env.reset(seed=2)
+    with RolloutEngine(env.task, chunk=64, nthread=1) as engine:
+        p = Planner(config, engine, steps, np.random.default_rng(0))
+        executed, planned = [], {}
+        for t in range(steps):
+            before = (p.previous_action.copy(), p.has_previous_action)
+            action, stats = p.plan(env.get_state(), t)
+            if stats.iterations:
+                # the plan's best sequence, coupled from the action before it, is what the next k steps execute
+                planned[t] = couple(p.previous_best[None], before[0][None], np.array([before[1]]), config.beta)[0]
+                assert stats.simulated_steps == config.population * config.horizon * stats.iterations
+            else:
+                assert stats.simulated_steps == 0 and len(stats.best_scores) == 0
+            executed.append(action)
+            env.step(action)
+    assert sorted(planned) == [0, 3, 6]
+    for t, sequence in planned.items():
+        np.testing.assert_array_equal(np.array(executed[t : t + k]), sequence[: min(k, steps - t)])
+
+
+def test_a_plan_made_k_steps_after_the_last_moves_its_sequences_k_steps_on():
+    p = planner(ScriptedEngine(), replan_every=2)
+    parents = np.arange(2 * p.knots * NU, dtype=np.float64).reshape(2, p.knots, NU)
+    p.offset = 2
+    moved, known = p._shifted(parents)
+    np.testing.assert_array_equal(moved, parents[:, 2:])
+    np.testing.assert_array_equal(known, np.arange(p.knots) < p.knots - 2)
+    p.offset = 1
+    once, known_once = p._shifted(parents)
+    np.testing.assert_array_equal(once, parents[:, 1:])
+    assert known_once.sum() == p.knots - 1
+
+
+def test_replanning_every_k_steps_counts_one_plan_every_k_steps_in_the_budget():
+    config = preset("paper", horizon=4, population=40, elite_frac=0.1, schedule="constant", iterations=3,
+                    carry_over=False, replan_every=2)  # fmt: skip
+    # plans at steps 0, 2 and 4 of a 5-step episode, each 3 iterations of 40 rollouts of 4 steps
+    assert config.nominal_sim_steps(5) == 3 * 3 * 40 * 4
+    short = config.with_overrides(shrink_horizon=True, horizon=3, replan_every=3)
+    # steps 0 and 3; the plan at 3 rolls out the 2 steps left and executes them
+    assert short.planned_steps(5) == [0, 3]
+    assert short.nominal_sim_steps(5) == 3 * 40 * 3 + 3 * 40 * 2

@@ -27,7 +27,9 @@ config, versions    ()               JSON: planner configuration; library versio
                                      under others adds them as ``"from step N": {name: version}``)
 checkpoint_planner  ()               optional, a planner's resume state, JSON: ``previous_action``
                                      (nu numbers), ``rng`` (NumPy bit-generator state),
-                                     ``has_best``, ``has_elites``, ``bank`` (banked iterations)
+                                     ``has_best``, ``has_elites``, ``bank`` (banked iterations);
+                                     between two plans (``replan_every``) ``pending`` (the actions
+                                     still to execute) and ``offset`` (steps since the last plan)
 checkpoint_previous (knots, nu)      optional (with ``checkpoint_planner``): the last plan's best
 _best                                decision variables, in [-1, 1]; ``(0,)`` before the first plan
 checkpoint_previous (k, knots, nu)   optional (when ``has_elites``): the elites it kept, in [-1, 1]
@@ -77,7 +79,8 @@ _ARRAYS = (
 _STRINGS = ("format", "env_id", "config", "versions")
 PER_OBJECT = "success_per_object"  # an optional key
 CHECKPOINT_KEYS = ("checkpoint_planner", "checkpoint_previous_best", "checkpoint_previous_elites")
-_CHECKPOINT_META = {"previous_action": list, "rng": dict, "has_best": bool}  # required; has_elites, bank optional
+_CHECKPOINT_META = {"previous_action": list, "rng": dict, "has_best": bool}  # required; has_elites, bank,
+# pending and offset (replan_every, between two plans) optional
 
 
 class DemonstrationError(ValueError):
@@ -371,6 +374,13 @@ def _check_checkpoint(path: Path, arrays: dict[str, np.ndarray], nu: int) -> Non
     bank = meta.get("bank", 0)
     if not isinstance(bank, int) or isinstance(bank, bool) or bank < 0:
         raise _fail(path, f"checkpoint_planner's bank must be a whole number >= 0, not {bank!r}")
+    offset = meta.get("offset", 1)
+    if not isinstance(offset, int) or isinstance(offset, bool) or offset < 1:
+        raise _fail(path, f"checkpoint_planner's offset must be a whole number >= 1, not {offset!r}")
+    pending = meta.get("pending", [])
+    if not isinstance(pending, list) or not all(_finite_numbers(action, nu, -1.0, 1.0) for action in pending):
+        shape = f"each {nu} finite numbers in [-1, 1]"
+        raise _fail(path, f"checkpoint_planner's pending must be a list of actions, {shape}")
     try:
         np.random.PCG64().state = meta["rng"]  # the planner's generator: it must take the state
     except (TypeError, ValueError, KeyError, OverflowError, AttributeError) as error:

@@ -186,6 +186,14 @@ class PlannerConfig:
     same as without it). Over all dimensions the cost smoothed the fingers, which the pens' turns
     need, and left the catching palm rising and falling 1.3 cm a step as before (session 26's
     screen); the palm is moved by its base, so "bases" prices only what moves it."""
+    replan_every: int = 1
+    """Plan at every this-many control steps and execute the plan's first that many actions, the
+    ones after the first open loop. The rollouts are the environment itself, so those actions reach
+    exactly the states the plan's rollout predicted: a plan every k steps is k times fewer plans,
+    and a budget buys each k times the rollouts. The price is that the later actions are chosen by
+    one plan, with fewer steps ahead of them, and are not planned again each with its own step
+    first. The next plan starts from the last one's sequences moved k steps on. Near the episode's
+    end a plan executes at most the steps it rolled out."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
@@ -296,6 +304,13 @@ class PlannerConfig:
             problems.append("transfer_horizon plans the transfer that residual_until_within marks: it needs it above 0")
         elif self.transfer_horizon and self.knots:
             problems.append("transfer_horizon needs one knot per step (knots 0): knots are fixed to one horizon")
+        if self.replan_every < 1:
+            problems.append(f"replan_every must be at least 1 (a plan every step), got {self.replan_every}")
+        elif self.replan_every > min(self.horizon, self.transfer_horizon or self.horizon):
+            problems.append(
+                f"replan_every {self.replan_every} executes more actions than a plan of horizon"
+                f" {min(self.horizon, self.transfer_horizon or self.horizon)} holds"
+            )
         if self.patience < 0 or self.keep_elites < 0 or self.lookahead < 0:
             problems.append("patience, keep_elites and lookahead must be non-negative")
         if self.elites_per_first_step < 0:
@@ -359,7 +374,7 @@ class PlannerConfig:
         step it may change)."""
         carried = round(self.carry_frac * self.population) if self.carry_over else 0
         total = 0.0
-        for t in range(episode_steps):
+        for t in self.planned_steps(episode_steps):
             steps, long = self.rollout_steps(t, episode_steps)
             parts = [self.population] if t == 0 or not carried else [carried, self.population - carried]
             for i in range(self.iterations_at(t, episode_steps)):
@@ -379,6 +394,15 @@ class PlannerConfig:
         perturbed = rows - round(self.elite_frac * initial)
         tail = float(np.mean([steps - min(first, steps) for first in range(1, self.horizon)]))
         return perturbed * ((1 - self.tail_frac) * steps + self.tail_frac * tail)
+
+    def planned_steps(self, episode_steps: int) -> list[int]:
+        """The control steps at which a plan is made (every step unless ``replan_every``); each
+        executes ``replan_every`` actions, or the fewer it rolled out near the episode's end."""
+        steps, t = [], 0
+        while t < episode_steps:
+            steps.append(t)
+            t += min(self.replan_every, self.rollout_steps(t, episode_steps)[0])
+        return steps
 
     def rollout_steps(self, t: int, episode_steps: int) -> tuple[int, int]:
         """Steps rolled out at control step ``t``: over the horizon, and with the lookahead."""
@@ -412,6 +436,7 @@ SAMPLE_EFFICIENCY = (
     "explore_frac",
     "tail_frac",
     "elites_per_first_step",
+    "replan_every",
     "lookahead",
     "shrink_horizon",
     "log_reward_weight",

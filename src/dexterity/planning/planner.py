@@ -137,6 +137,8 @@ class Planner:
         self.previous_elites: np.ndarray | None = None  # (keep_elites, knots, nu) of the last plan's final population
         self.previous_action = np.zeros(self.nu)  # the action executed last
         self.has_previous_action = False  # false until this episode has executed one
+        self.pending = np.zeros((0, self.nu))  # the last plan's actions still to execute (replan_every)
+        self.offset = 1  # control steps since the last plan: how far its sequences move to warm-start the next
         self.bank = 0  # iterations saved by earlier plans (budget_bank)
         if config.residual_until_within or config.log_reward_from_within:
             self._qpos = state_slices(engine.task.model)["qpos"]
@@ -168,7 +170,8 @@ class Planner:
         self.knots = config.knots or self.length
         kind = config.interpolation if config.knots else "zero"  # one knot per step: a plain shift
         self._expand = interpolation_matrix(self.knots, self.length, kind) if config.knots else None
-        self._shift, self._beyond = shift_matrix(self.knots, self.length, kind)
+        self._kind = kind
+        self._shifts: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # shift_matrix by the steps moved
         self._horizon_scale = 1.0 + config.horizon_noise_growth * np.linspace(0.0, 1.0, self.knots)[:, None]
 
     # ---------------------------------------------------------------- checkpointing
@@ -178,6 +181,8 @@ class Planner:
             "previous_elites": None if self.previous_elites is None else self.previous_elites.copy(),
             "previous_action": self.previous_action.copy(),
             "has_previous_action": self.has_previous_action,
+            "pending": self.pending.copy(),
+            "offset": self.offset,
             "bank": self.bank,
             "rng": self.rng.bit_generator.state,
         }
@@ -188,13 +193,20 @@ class Planner:
         self.previous_elites = None if elites is None else np.array(elites, dtype=np.float64)
         self.previous_action = np.array(state["previous_action"], dtype=np.float64)
         self.has_previous_action = bool(state["has_previous_action"])
+        self.pending = np.array(state.get("pending", np.zeros((0, self.nu))), dtype=np.float64).reshape(-1, self.nu)
+        self.offset = int(state.get("offset", 1))
         self.bank = int(state.get("bank", 0))
         self.rng.bit_generator.state = state["rng"]
 
     # ---------------------------------------------------------------- planning
     def plan(self, snapshot: Snapshot, t: int) -> tuple[np.ndarray, PlanStats]:
-        """The action to execute in ``snapshot`` at control step ``t``, and what it cost."""
+        """The action to execute in ``snapshot`` at control step ``t``, and what it cost (nothing for
+        an action of an earlier plan, ``replan_every``)."""
         start = time.perf_counter()
+        if len(self.pending):
+            action, self.pending = self.pending[0].copy(), self.pending[1:]
+            self.previous_action, self.offset = action, self.offset + 1
+            return action, PlanStats(np.zeros(0), 0, 0, time.perf_counter() - start, 0.0)
         self._rollout_seconds = 0.0
         self._simulated = 0
         iterations = self.config.iterations_at(t, self.episode_steps)
@@ -202,14 +214,17 @@ class Planner:
         self._scoring = self._scoring_config(snapshot)
         self._use_horizon(self._scoring)
         if self.config.method == "topdm":
-            action, best_z, best_scores = self._topdm(
+            best_actions, best_z, best_scores = self._topdm(
                 snapshot, iterations, *self._scoring.rollout_steps(t, self.episode_steps)
             )
         else:
-            action, best_z, best_scores = self._mppi(snapshot, iterations)
+            best_actions, best_z, best_scores = self._mppi(snapshot, iterations)
+        action = best_actions[0].copy()
+        self.pending = best_actions[1 : self.config.replan_every].copy()
         self.previous_best = best_z
         self.previous_action = action
         self.has_previous_action = True
+        self.offset = 1
         stats = PlanStats(
             best_scores=best_scores,
             iterations=len(best_scores),
@@ -396,8 +411,9 @@ class Planner:
         return out
 
     def _shifted(self, parents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``parents (P, knots', nu)`` moved one step later onto this plan's knots: the values of the
-        knots they reach, ``(P, reached, nu)``, and which knots those are (the rest stay fresh).
+        """``parents (P, knots', nu)`` moved ``offset`` steps later (those executed since they were
+        planned) onto this plan's knots: the values of the knots they reach, ``(P, reached, nu)``, and
+        which knots those are (the rest stay fresh).
 
         Plans of another horizon (the transfer's and the arrival's, one knot per step) are cut to this
         plan's steps, or reach only as far as they planned. With ``shift_fill`` "hold" every knot is
@@ -405,13 +421,17 @@ class Planner:
         """
         everywhere = np.ones(self.knots, dtype=bool)
         hold = self.config.shift_fill == "hold"
+        by = self.offset
         if parents.shape[1] == self.knots:
-            moved = np.einsum("jk,pku->pju", self._shift, parents)  # the curve is held past its end
-            return (moved, everywhere) if hold else (moved[:, ~self._beyond], ~self._beyond)
-        if hold:  # each knot takes the parent's next step, and the steps past its end its last
-            return parents[:, np.minimum(np.arange(1, self.knots + 1), parents.shape[1] - 1)], everywhere
-        reached = min(parents.shape[1] - 1, self.knots)
-        return parents[:, 1 : reached + 1], np.arange(self.knots) < reached
+            if by not in self._shifts:
+                self._shifts[by] = shift_matrix(self.knots, self.length, self._kind, by)
+            shift, beyond = self._shifts[by]
+            moved = np.einsum("jk,pku->pju", shift, parents)  # the curve is held past its end
+            return (moved, everywhere) if hold else (moved[:, ~beyond], ~beyond)
+        if hold:  # each knot takes the parent's step ``by`` later, and the steps past its end its last
+            return parents[:, np.minimum(np.arange(by, self.knots + by), parents.shape[1] - 1)], everywhere
+        reached = max(min(parents.shape[1] - by, self.knots), 0)
+        return parents[:, by : by + reached], np.arange(self.knots) < reached
 
     def _topdm(self, snapshot: Snapshot, iterations: int, steps: int, long: int):
         """One control step's search, rolling out ``steps`` steps, ``long`` for the rows looked ahead."""
@@ -472,7 +492,7 @@ class Planner:
         if c.keep_elites:
             self.previous_elites = z[np.argsort(-ranking, kind="stable")[: c.keep_elites]].copy()
         best_z, best_actions, _ = best_row
-        return best_actions[0].copy(), best_z, np.array(history)
+        return best_actions, best_z, np.array(history)
 
     def _elites(self, z: np.ndarray, row_scores: np.ndarray, n_elite: int) -> np.ndarray:
         """The rows of ``z`` kept as elites: the best ``n_elite`` by ``row_scores``, at most
@@ -517,5 +537,5 @@ class Planner:
             mean = np.tensordot(weights / weights.sum(), z, axes=1)
             if it < iterations - 1:
                 z = self._perturb(np.broadcast_to(mean, z.shape))
-        action = couple(mean[None], self.previous_action[None], np.array([self.has_previous_action]), c.beta)[0, 0]
-        return action, mean, history
+        actions = couple(mean[None], self.previous_action[None], np.array([self.has_previous_action]), c.beta)[0]
+        return actions, mean, history

@@ -155,12 +155,13 @@ def _plan_steps(env, planner: Planner, demo: Demonstration, steps: int, checkpoi
             if checkpoint is not None:
                 _save_checkpoint(Path(checkpoint), demo, planner)
             bar.update(1)
-            bar.set_postfix(
-                best=f"{stats.best_scores[-1]:.2f}",
-                success=int(info["is_success"]),
-                solved_steps=int(sum(demo.success)),
-                sim_sps=f"{stats.simulated_steps / stats.seconds:.0f}",
-            )
+            if stats.iterations:  # a step executed from an earlier plan (replan_every) has nothing new to show
+                bar.set_postfix(
+                    best=f"{stats.best_scores[-1]:.2f}",
+                    success=int(info["is_success"]),
+                    solved_steps=int(sum(demo.success)),
+                    sim_sps=f"{stats.simulated_steps / stats.seconds:.0f}",
+                )
     finally:
         bar.close()
 
@@ -181,6 +182,8 @@ def _save_checkpoint(path: Path, demo: Demonstration, planner: Planner) -> None:
         "bank": state["bank"],
         "rng": state["rng"],
     }
+    if len(state["pending"]) or state["offset"] != 1:  # between two plans (replan_every): what is left, since when
+        meta.update(pending=state["pending"].tolist(), offset=state["offset"])
     demo.checkpoint = {
         "checkpoint_planner": np.array(json.dumps(meta)),
         "checkpoint_previous_best": np.zeros((0,)) if state["previous_best"] is None else state["previous_best"],
@@ -232,6 +235,8 @@ def resume_run(path: Path, fresh: Demonstration, planner: Planner) -> Demonstrat
                 "previous_best": best,
                 "previous_elites": elites,
                 "bank": meta.get("bank", 0),
+                "pending": meta.get("pending", np.zeros((0, planner.nu))),
+                "offset": meta.get("offset", 1),
                 "rng": meta["rng"],
             }
         )

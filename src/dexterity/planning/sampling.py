@@ -58,14 +58,14 @@ def interpolation_matrix(knots: int, horizon: int, kind: str) -> np.ndarray:
     return _basis(knots, horizon, kind, np.arange(horizon, dtype=np.float64))
 
 
-def shift_matrix(knots: int, horizon: int, kind: str) -> tuple[np.ndarray, np.ndarray]:
-    """The knots of a plan made one control step later: ``(S, beyond)`` with ``new = S @ old``.
+def shift_matrix(knots: int, horizon: int, kind: str, by: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The knots of a plan made ``by`` control steps later: ``(S, beyond)`` with ``new = S @ old``.
 
-    Each new knot takes the old curve's value one step later in time (MuJoCo MPC resamples its
+    Each new knot takes the old curve's value ``by`` steps later in time (MuJoCo MPC resamples its
     spline the same way); ``beyond`` marks knots whose time lies past the old horizon, which get
     fresh values instead. With one knot per step this is TOPDM's shift by one, the last step fresh.
     """
-    times = knot_times(knots, horizon) + 1.0
+    times = knot_times(knots, horizon) + float(by)
     return _basis(knots, horizon, kind, times), times > horizon - 1
 
 
