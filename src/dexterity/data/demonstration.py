@@ -371,12 +371,10 @@ def _check_checkpoint(path: Path, arrays: dict[str, np.ndarray], nu: int) -> Non
         raise _fail(path, f"checkpoint_planner's previous_action must be {nu} finite numbers in [-1, 1]")
     if not isinstance(meta.get("has_elites", False), bool):
         raise _fail(path, "checkpoint_planner's has_elites must be true or false")
-    bank = meta.get("bank", 0)
-    if not isinstance(bank, int) or isinstance(bank, bool) or bank < 0:
-        raise _fail(path, f"checkpoint_planner's bank must be a whole number >= 0, not {bank!r}")
-    offset = meta.get("offset", 1)
-    if not isinstance(offset, int) or isinstance(offset, bool) or offset < 1:
-        raise _fail(path, f"checkpoint_planner's offset must be a whole number >= 1, not {offset!r}")
+    for key, default in (("bank", 0), ("offset", 1)):  # each at least its default
+        value = meta.get(key, default)
+        if not isinstance(value, int) or isinstance(value, bool) or value < default:
+            raise _fail(path, f"checkpoint_planner's {key} must be a whole number >= {default}, not {value!r}")
     pending = meta.get("pending", [])
     if not isinstance(pending, list) or not all(_finite_numbers(action, nu, -1.0, 1.0) for action in pending):
         shape = f"each {nu} finite numbers in [-1, 1]"

@@ -249,6 +249,7 @@ class PlannerConfig:
 
     def _sample_efficiency_problems(self) -> list[str]:
         problems = []
+        shortest = min(self.horizon, self.transfer_horizon or self.horizon)  # of a plan's two horizons
         if self.interpolation not in INTERPOLATIONS:
             problems.append(f"interpolation must be one of {', '.join(INTERPOLATIONS)}, got {self.interpolation!r}")
         if self.action_rate_dims not in ACTION_RATE_DIMS:
@@ -280,7 +281,7 @@ class PlannerConfig:
             problems.append(f"tail_frac must lie in [0, 1], got {self.tail_frac}")
         elif self.tail_frac and (self.knots or self.lookahead):
             problems.append("tail_frac needs one knot per step (knots 0) and no lookahead")
-        elif self.tail_frac and min(self.horizon, self.transfer_horizon or self.horizon) < 2:
+        elif self.tail_frac and shortest < 2:
             problems.append("tail_frac perturbs a sequence after its first step: it needs a horizon of 2 or more")
         for name in (
             "log_reward_weight",
@@ -306,10 +307,9 @@ class PlannerConfig:
             problems.append("transfer_horizon needs one knot per step (knots 0): knots are fixed to one horizon")
         if self.replan_every < 1:
             problems.append(f"replan_every must be at least 1 (a plan every step), got {self.replan_every}")
-        elif self.replan_every > min(self.horizon, self.transfer_horizon or self.horizon):
+        elif self.replan_every > shortest:
             problems.append(
-                f"replan_every {self.replan_every} executes more actions than a plan of horizon"
-                f" {min(self.horizon, self.transfer_horizon or self.horizon)} holds"
+                f"replan_every {self.replan_every} executes more actions than a plan of horizon {shortest} holds"
             )
         if self.patience < 0 or self.keep_elites < 0 or self.lookahead < 0:
             problems.append("patience, keep_elites and lookahead must be non-negative")
