@@ -11,7 +11,7 @@ import pytest
 
 from dexterity.envs.humanoid import HumanoidPlanningEnv
 from dexterity.planning.config import PRESETS, SAMPLE_EFFICIENCY, PlannerConfig, preset, scaled_to_budget
-from dexterity.planning.planner import Planner, PlanStats, action_changes, couple, scores
+from dexterity.planning.planner import Planner, action_changes, couple, scores
 from dexterity.planning.runner import plan_episode
 from dexterity.sim.rollout import RolloutEngine, RolloutResult
 from dexterity.sim.state import Snapshot
@@ -305,23 +305,15 @@ def test_a_pen_spin_plan_with_a_residual_is_refused_with_the_reason():
         plan_episode("PenSpin-v0", config, seed=0, episode_steps=2, progress=False, nthread=1)
 
 
-def _first_plan(snapshot, **settings) -> tuple[np.ndarray, PlanStats, Planner]:
-    """The first plan from ``snapshot`` of EggHandOver-v0, on the same stream: its action, its
-    statistics and the planner after it."""
+def _plans(snapshot, **settings) -> tuple[np.ndarray, list]:
+    """The first plan's action and best scores from ``snapshot`` of EggHandOver-v0, on the same stream."""
     from dexterity.envs.registry import make_planning_env
     from dexterity.sim.rollout import RolloutEngine
 
     config = preset("icem", **{"horizon": 3, "population": 100, "iterations": 2, **settings})
     env = make_planning_env("EggHandOver-v0")
     with RolloutEngine(env.task, chunk=100, nthread=1) as engine:
-        p = Planner(config, engine, 10, np.random.default_rng(0))
-        action, stats = p.plan(snapshot, 0)
-    return action, stats, p
-
-
-def _plans(snapshot, **settings) -> tuple[np.ndarray, list]:
-    """The first plan's action and best scores from ``snapshot`` of EggHandOver-v0, on the same stream."""
-    action, stats, _ = _first_plan(snapshot, **settings)
+        action, stats = Planner(config, engine, 10, np.random.default_rng(0)).plan(snapshot, 0)
     return action, stats.best_scores
 
 
@@ -398,7 +390,7 @@ def test_warm_starts_are_cut_or_padded_when_the_plans_horizon_changes():
         for first, then, steps in ((passed, arrived, 3), (arrived, passed, 5)):
             p.plan(first, 0)
             assert p.previous_elites.shape == (5, 8 - steps, env.task.model.nu)  # the other phase's horizon
-            p._use_horizon(p._phase_config(then))
+            p._use_horizon(p._scoring_config(then))
             kept = p._initial_populations()[0][0][:5]  # the next plan's kept elites, unperturbed
             reached = min(7 - steps, steps)  # a 5-step plan fills a 3-step one; a 3-step one 2 of 5 steps
             np.testing.assert_array_equal(kept[:, :reached], p.previous_elites[:, 1 : reached + 1])
@@ -415,48 +407,6 @@ def test_a_run_checkpointed_during_the_transfer_resumes_to_the_uninterrupted_dem
     with ctrl_c_at_step(2):
         plan_episode("EggHandOver-v0", config, seed=1, checkpoint=checkpoint, **run)
     same_demonstration(plan_episode("EggHandOver-v0", config, seed=1, checkpoint=checkpoint, **run), uninterrupted)
-
-
-def test_plans_in_the_goals_hand_are_made_every_step_with_the_transfers_rollouts_per_step():
-    passed, arrived = _passed_and_arrived()
-    gated = {"population": 200, "replan_every": 2, "replan_until_within": 0.05}
-    # the passed egg is planned as with replan_every 2 alone; the arrived one every step, with half
-    # the population, so a control step rolls out as many sequences in either phase
-    for snapshot, same, left in ((passed, {"population": 200, "replan_every": 2}, 1), (arrived, {}, 0)):
-        action, stats, p = _first_plan(snapshot, **gated)
-        same_action, same_stats, same_p = _first_plan(snapshot, **same)
-        np.testing.assert_array_equal(action, same_action)
-        np.testing.assert_array_equal(stats.best_scores, same_stats.best_scores)
-        np.testing.assert_array_equal(p.pending, same_p.pending)
-        assert len(p.pending) == left
-        assert stats.simulated_steps == (200 if left else 100) * 3 * stats.iterations  # the first plan: no carry
-
-
-def test_an_episode_plans_every_second_step_until_the_object_arrives_then_every_step(tmp_path, ctrl_c_at_step):
-    from dexterity.envs.registry import make_planning_env
-    from dexterity.sim.state import state_slices
-
-    fixed = {"horizon": 3, "population": 200, "iterations": 2, "schedule": "constant", "patience": 0,
-             "stop_when_held": False, "budget_bank": False, "replan_every": 2}  # fmt: skip
-    every_second = plan_episode("PenHandOver-v0", preset("icem", **fixed), seed=4, episode_steps=4, progress=False,
-                                nthread=1)  # fmt: skip
-    env = make_planning_env("PenHandOver-v0")
-    qpos = state_slices(env.model)["qpos"]
-    starts = (every_second.initial_state, every_second.states[1])  # the states at steps 0 and 2
-    at_0, at_2 = (env.task.pose_errors(state[qpos], every_second.goal)[0].max() for state in starts)
-    assert at_2 < at_0  # the pen comes nearer its goal in the first plan's two steps
-    config = preset("icem", **fixed, replan_until_within=float(at_0 + at_2) / 2)  # arrived by step 2
-    gated = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, progress=False, nthread=1)
-    np.testing.assert_array_equal(gated.actions[:2], every_second.actions[:2])  # the same first plan
-    assert gated.plan_sim_steps[:3] == [200 * 3 * 2, 0, 100 * 3 * 2]  # its two steps, then a plan of half as many
-    checkpoint = tmp_path / "run.npz"
-    with ctrl_c_at_step(1):  # between the transfer's plan and its second action
-        plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, checkpoint=checkpoint, progress=False,
-                     nthread=1)  # fmt: skip
-    resumed = plan_episode("PenHandOver-v0", config, seed=4, episode_steps=4, checkpoint=checkpoint,
-                           progress=False, nthread=1)  # fmt: skip
-    np.testing.assert_array_equal(resumed.actions, gated.actions)
-    np.testing.assert_array_equal(resumed.plan_sim_steps, gated.plan_sim_steps)
 
 
 def test_patience_stops_a_plan_that_no_longer_improves():
@@ -829,16 +779,6 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"replan_every": 0}, "replan_every must be at least 1"),
         ({"replan_every": 21}, "executes more actions than a plan of horizon 20 holds"),
         ({"method": "mppi", "replan_every": 2}, "apply to TOPDM only"),
-        ({"replan_every": 2, "replan_until_within": -0.05}, "replan_until_within must be non-negative"),
-        ({"replan_until_within": 0.05}, "it needs replan_every > 1"),
-        (
-            {"population": 20, "replan_every": 2, "replan_until_within": 0.05},
-            "the plans in the goal's hand .* cannot be made: elite_frac 0.05 of a population of 10 keeps no elite",
-        ),
-        (
-            {"population": 100, "keep_elites": 5, "replan_every": 2, "replan_until_within": 0.05},
-            r"in the goal's hand \(replan_until_within\) cannot be made: keep_elites 5 exceeds the elites",
-        ),
     ],
 )
 def test_impossible_option_settings_are_refused_with_the_reason(settings, message):
@@ -867,7 +807,6 @@ def one_thread_plan(config: PlannerConfig):
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, tail_frac=0.5),
         preset("icem", horizon=3, population=100, iterations=2, tail_frac=0.5, elites_per_first_step=1),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, replan_every=2),
-        preset("icem", horizon=3, population=200, iterations=2, replan_every=2, replan_until_within=0.255),
     ],
     ids=[
         "spline",
@@ -882,7 +821,6 @@ def one_thread_plan(config: PlannerConfig):
         "icem+log+tail",
         "icem+tail+first-step-cap",
         "icem+log+replan-every-2",
-        "icem+replan-every-2-until-arrival",  # the pen of seed 4 is within 0.255 m from step 2
     ],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):

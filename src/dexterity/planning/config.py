@@ -194,16 +194,6 @@ class PlannerConfig:
     one plan, with fewer steps ahead of them, and are not planned again each with its own step
     first. The next plan starts from the last one's sequences moved k steps on. Near the episode's
     end a plan executes at most the steps it rolled out."""
-    replan_until_within: float = 0.0
-    """Metres. Above 0, ``replan_every`` counts only in plans made while some object is at least this
-    far from its goal position (the transfer: passed or thrown, not yet in the goal's hand); once
-    every object is within it, a plan is made at every step with ``1 / replan_every`` of the
-    population, so a control step simulates about as many steps in either phase. A plan every
-    second step gave the pen's pass and the throw larger searches, but the caught eggs it planned
-    were dropped in the palm more often than the reference's: this keeps the larger plans for the
-    transfer and plans every step in the goal's hand. The actions left of a plan made before the
-    object arrived are still executed. Stateless, like the residual's gate: a dropped object brings
-    the larger plans back. The nominal budget counts the transfer's plans throughout."""
     patience: int = 0
     """Stop a plan's iterations after this many without improving the best score; 0 never stops."""
     stop_when_held: bool = False
@@ -254,24 +244,8 @@ class PlannerConfig:
                         f"the elite count {elites} (elite_frac {self.elite_frac} of {size}) does not divide the"
                         f" population {size}: elites cannot be duplicated uniformly"
                     )
-        if self.replan_until_within and not problems:
-            try:
-                self.with_overrides(**self.in_hand_replanning())
-            except ValueError as error:  # its population keeps no elite, or too few to keep
-                reason = str(error).removeprefix("invalid planner configuration: ")
-                problems.append(f"the plans in the goal's hand (replan_until_within) cannot be made: {reason}")
         if problems:
             raise ValueError("invalid planner configuration: " + "; ".join(problems))
-
-    def in_hand_replanning(self) -> dict[str, object]:
-        """The settings of a plan made once every object is within ``replan_until_within``: one plan a
-        step, with the population that keeps a control step's rollouts as in the transfer."""
-        return {"replan_every": 1, "replan_until_within": 0.0, "population": self.population // self.replan_every}
-
-    @property
-    def gated_by_distance(self) -> bool:
-        """Whether a plan's settings depend on how far the objects are from their goal positions."""
-        return bool(self.residual_until_within or self.log_reward_from_within or self.replan_until_within)
 
     def _sample_efficiency_problems(self) -> list[str]:
         problems = []
@@ -337,10 +311,6 @@ class PlannerConfig:
             problems.append(
                 f"replan_every {self.replan_every} executes more actions than a plan of horizon {shortest} holds"
             )
-        if self.replan_until_within < 0:
-            problems.append(f"replan_until_within must be non-negative, got {self.replan_until_within}")
-        elif self.replan_until_within and self.replan_every == 1:
-            problems.append("replan_until_within limits replan_every to the transfer: it needs replan_every > 1")
         if self.patience < 0 or self.keep_elites < 0 or self.lookahead < 0:
             problems.append("patience, keep_elites and lookahead must be non-negative")
         if self.elites_per_first_step < 0:
@@ -467,7 +437,6 @@ SAMPLE_EFFICIENCY = (
     "tail_frac",
     "elites_per_first_step",
     "replan_every",
-    "replan_until_within",
     "lookahead",
     "shrink_horizon",
     "log_reward_weight",

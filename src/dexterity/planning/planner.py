@@ -140,11 +140,11 @@ class Planner:
         self.pending = np.zeros((0, self.nu))  # the last plan's actions still to execute (replan_every)
         self.offset = 1  # control steps since the last plan: how far its sequences move to warm-start the next
         self.bank = 0  # iterations saved by earlier plans (budget_bank)
-        if config.gated_by_distance:
+        if config.residual_until_within or config.log_reward_from_within:
             self._qpos = state_slices(engine.task.model)["qpos"]
-        self._phase_configs: dict[tuple, PlannerConfig] = {}  # the configs of the phases, by their overrides
+        self._phase_configs: dict[tuple, PlannerConfig] = {}  # the scoring configs of the phases, by their overrides
         self._final_column = episode_steps - 1  # the rollout step that is the episode's last, for the plan at t
-        self._phase = config  # the current plan's settings: its scores, horizon, rollouts and actions executed
+        self._scoring = config  # what the current plan's rollouts are scored by, over its horizon
         self._rated = slice(None)  # the action dimensions the action rate counts
         if config.tail_frac and getattr(engine.task, "fields_before", ()):
             raise ValueError(
@@ -211,16 +211,16 @@ class Planner:
         self._simulated = 0
         iterations = self.config.iterations_at(t, self.episode_steps)
         self._final_column = self.episode_steps - 1 - t
-        self._phase = self._phase_config(snapshot)
-        self._use_horizon(self._phase)
+        self._scoring = self._scoring_config(snapshot)
+        self._use_horizon(self._scoring)
         if self.config.method == "topdm":
             best_actions, best_z, best_scores = self._topdm(
-                snapshot, iterations, *self._phase.rollout_steps(t, self.episode_steps)
+                snapshot, iterations, *self._scoring.rollout_steps(t, self.episode_steps)
             )
         else:
             best_actions, best_z, best_scores = self._mppi(snapshot, iterations)
         action = best_actions[0].copy()
-        self.pending = best_actions[1 : self._phase.replan_every].copy()
+        self.pending = best_actions[1 : self.config.replan_every].copy()
         self.previous_best = best_z
         self.previous_action = action
         self.has_previous_action = True
@@ -234,15 +234,14 @@ class Planner:
         )
         return action, stats
 
-    def _phase_config(self, snapshot: Snapshot) -> PlannerConfig:
-        """The configuration a plan from ``snapshot`` is made with, by how far each object is from its
-        goal position. While some object is at least ``residual_until_within`` away the residual
-        counts, over ``transfer_horizon`` if set; once every object is within it, plans score without
-        the residual, over ``horizon``. The log reward counts only once every object is within
-        ``log_reward_from_within``, and ``replan_every`` only while some object is at least
-        ``replan_until_within`` away (``PlannerConfig``'s fields of those names)."""
+    def _scoring_config(self, snapshot: Snapshot) -> PlannerConfig:
+        """The configuration a plan from ``snapshot`` scores by, over its horizon, by how far each object
+        is from its goal position. While some object is at least ``residual_until_within`` away the
+        residual counts, over ``transfer_horizon`` if set; once every object is within it, plans score
+        without the residual, over ``horizon``. The log reward counts only once every object is within
+        ``log_reward_from_within`` (``PlannerConfig.residual_until_within``, ``log_reward_from_within``)."""
         config = self.config
-        if not config.gated_by_distance:
+        if not (config.residual_until_within or config.log_reward_from_within):
             return config
         distance, _ = self.engine.task.pose_errors(snapshot.state[self._qpos], snapshot.goal)
         overrides: dict[str, object] = {}
@@ -252,8 +251,6 @@ class Planner:
             overrides.update(horizon=config.transfer_horizon)
         if config.log_reward_from_within and np.any(distance >= config.log_reward_from_within):
             overrides.update(log_reward_weight=0.0, log_reward_from_within=0.0)
-        if config.replan_until_within and not np.any(distance >= config.replan_until_within):
-            overrides.update(config.in_hand_replanning())
         key = tuple(overrides.items())
         if key not in self._phase_configs:
             self._phase_configs[key] = config.with_overrides(**overrides)
@@ -274,7 +271,7 @@ class Planner:
         # a cubic spline can overshoot its knots: actions stay in [-1, 1] like every other plan's
         means = z if self._expand is None else np.clip(np.einsum("hk,nku->nhu", self._expand, z), -1.0, 1.0)
         actions = couple(means[:, :steps], previous, has_previous, self.config.beta)
-        residuals = bool(self._phase.residual_weight)
+        residuals = bool(self._scoring.residual_weight)
         if parents is None:
             record = bool(self.config.tail_frac)  # the states the next iteration's rows may start from
             result = self._rollout(snapshot, actions, record_states=record, residuals=residuals)
@@ -286,12 +283,12 @@ class Planner:
             result.rewards,
             result.success,
             result.diverged,
-            self._phase,
+            self._scoring,
             result.terminated,
             result.residuals,
             self._final_column,
             action_changes(actions[..., self._rated], previous[:, self._rated], has_previous)
-            if self._phase.action_rate_weight
+            if self._scoring.action_rate_weight
             else None,
         )
         return actions, row_scores, result
@@ -382,7 +379,7 @@ class Planner:
 
     def _initial_populations(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """``(z, previous action, has previous action)`` of the carried population (if any) and the fresh one."""
-        c = self._phase
+        c = self.config
         z = np.clip(c.sigma_init * self._noise((c.population, self.knots, self.nu)), -1.0, 1.0)
         carried = 0
         if c.carry_over and self.previous_best is not None:
@@ -438,7 +435,7 @@ class Planner:
 
     def _topdm(self, snapshot: Snapshot, iterations: int, steps: int, long: int):
         """One control step's search, rolling out ``steps`` steps, ``long`` for the rows looked ahead."""
-        c = self._phase
+        c = self.config
         populations = self._initial_populations()
         initial_sizes = [len(z) for z, _, _ in populations]
         n_elites = [round(c.elite_frac * size) for size in initial_sizes]
