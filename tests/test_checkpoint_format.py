@@ -9,7 +9,7 @@ import pytest
 
 from dexterity.data.demonstration import DemonstrationError, load_demonstration
 from dexterity.planning.config import preset
-from dexterity.planning.runner import plan_episode
+from dexterity.planning.runner import plan_episode, resume_run, start_run
 
 # every option that adds planner state: kept elites (arrays) and the iteration bank (a number)
 LEAN = preset("spline", horizon=3, knots=3, population=40, iterations=2, patience=1, budget_bank=True)
@@ -26,6 +26,22 @@ def test_a_run_with_kept_elites_and_a_bank_resumes_to_the_same_demonstration(tmp
     resumed = plan_episode("EggCatchOverarm-v0", LEAN, 1, STEPS, checkpoint, nthread=1, progress=False)
     np.testing.assert_array_equal(resumed.actions, uninterrupted.actions)
     np.testing.assert_array_equal(resumed.plan_sim_steps, uninterrupted.plan_sim_steps)
+
+
+def test_a_checkpoint_carries_the_last_plans_best_score_that_a_fall_is_measured_from(tmp_path, ctrl_c_at_step):
+    persisting = preset("icem", horizon=2, population=100, iterations=2, persist_below=1.0)
+    checkpoint = tmp_path / "run.npz"
+    with ctrl_c_at_step(2):
+        plan_episode("PenHandOver-v0", persisting, 3, STEPS, checkpoint, nthread=1, progress=False)
+    partial = load_demonstration(checkpoint)
+    meta = json.loads(str(partial.checkpoint["checkpoint_planner"]))
+    assert meta["previous_score"] == partial.plan_best_scores[-1][-1]  # the best score step 1's plan recorded
+    env, fresh, engine, planner = start_run("PenHandOver-v0", persisting, 3, STEPS, 1)
+    try:
+        resume_run(checkpoint, fresh, planner)
+    finally:
+        engine.close()
+    assert planner.previous_score == partial.plan_best_scores[-1][-1]
 
 
 @pytest.mark.parametrize("step", [2, 3], ids=["after-a-plans-last-action", "between-a-plans-actions"])

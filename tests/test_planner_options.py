@@ -436,6 +436,38 @@ def test_saved_iterations_are_spent_by_a_plan_still_improving():
     assert second.iterations == 6 + 4 and p.bank == 0
 
 
+def test_a_falling_plan_is_not_stopped_by_patience_and_draws_on_the_bank():
+    engine = ScriptedEngine()  # every sequence scores 0: no plan ever improves after its first iteration
+    p = planner(engine, iterations=6, patience=1, budget_bank=True, persist_below=1.0)
+    _, first = p.plan(SNAPSHOT, 0)  # no earlier plan to fall from: stops after 2 of 6 and banks 4
+    assert first.iterations == 2 and p.bank == 4 and p.previous_score == 0.0
+    p.previous_score = 1.5  # the last plan expected 1.5; this one's best, 0, is more than 1.0 below
+    _, second = p.plan(SNAPSHOT, 1)
+    assert second.iterations == 6 + 4 and p.bank == 0  # its whole schedule and the bank, though not improving
+    p.previous_score, p.bank = 0.9, 3  # 0 is less than 1.0 below 0.9: not falling, so it plans as before
+    _, third = p.plan(SNAPSHOT, 2)
+    assert third.iterations == 2 and p.bank == 3 + 4
+
+
+def test_the_last_plans_best_score_is_part_of_the_planners_state():
+    engine = ScriptedEngine()
+    settings = {"iterations": 6, "patience": 1, "budget_bank": True, "persist_below": 1.0}
+    p = planner(engine, **settings)
+    p.plan(SNAPSHOT, 0)
+    p.previous_score = 1.5
+    restored = planner(engine, **settings)
+    restored.load_state_dict(p.state_dict())
+    assert restored.previous_score == 1.5 and restored.plan(SNAPSHOT, 1)[1].iterations == 6 + 4  # it falls
+
+
+def test_a_plan_that_does_not_fall_plans_as_without_persistence():
+    # every plan of these episodes is within 1e9 of the last: the option never acts
+    base = preset("icem", horizon=3, population=100, iterations=3, log_reward_weight=0.1)
+    run = {"seed": 2, "episode_steps": 4, "progress": False, "nthread": 1}
+    with_it = plan_episode("EggCatchUnderarm-v0", base.with_overrides(persist_below=1e9), **run)
+    same_demonstration(with_it, plan_episode("EggCatchUnderarm-v0", base, **run))
+
+
 def test_kept_elites_start_the_next_plan_unperturbed_and_shifted():
     engine = ScriptedEngine(reward=lambda call, actions: -np.abs(actions - 0.5).sum(axis=(1, 2)))
     p = planner(engine, iterations=3, keep_elites=3, knots=3, interpolation="linear")
@@ -743,6 +775,9 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"elite_noise_floor": 1.5}, "elite_noise_floor must lie in"),
         ({"explore_frac": 1.5}, "explore_frac"),
         ({"budget_bank": True}, "budget_bank needs patience"),
+        ({"persist_below": 1.0}, "persist_below keeps falling plans from stopping early: it needs patience > 0"),
+        ({"persist_below": -1.0, "patience": 3}, "persist_below must be non-negative"),
+        ({"method": "mppi", "persist_below": 1.0, "patience": 3}, "apply to TOPDM only"),
         ({"keep_elites": 3, "carry_over": False}, "needs carry_over"),
         ({"keep_elites": 500}, "exceeds the elites"),
         ({"method": "mppi", "knots": 4}, "apply to TOPDM only"),
@@ -807,6 +842,7 @@ def one_thread_plan(config: PlannerConfig):
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, tail_frac=0.5),
         preset("icem", horizon=3, population=100, iterations=2, tail_frac=0.5, elites_per_first_step=1),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, replan_every=2),
+        preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, persist_below=0.01),
     ],
     ids=[
         "spline",
@@ -821,6 +857,7 @@ def one_thread_plan(config: PlannerConfig):
         "icem+log+tail",
         "icem+tail+first-step-cap",
         "icem+log+replan-every-2",
+        "icem+log+persist",
     ],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):

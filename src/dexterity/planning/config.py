@@ -201,6 +201,16 @@ class PlannerConfig:
     budget_bank: bool = False
     """Iterations saved by stopping early are banked; a plan still improving at the end of its
     schedule spends up to as many again from the bank (needs patience to know it is improving)."""
+    persist_below: float = 0.0
+    """Above 0, a plan whose best score is more than this below the last plan's is falling: patience
+    does not stop it, and with ``budget_bank`` it draws on the bank at the end of its schedule (up to
+    as many iterations again) whether or not it is still improving. A plan's best score falls when
+    it foresees the object leaving the goal (the caught eggs that the log reward drops at 0.5 M fall
+    by 1.1-1.9 a step for five steps or more before the egg is gone), and those are the plans that
+    patience stops soonest: three iterations without a better score end them at 4 iterations where
+    the schedule allows 5-12, while one plan from such a state with four times the iterations
+    finds a better hold (``search_probe.py``). 1.0 is one step's success bonus: the plan expects
+    one step fewer in the goal than the last did. A plan that does not fall plans as without it."""
     name: str = field(default="custom", compare=False)
 
     def __post_init__(self) -> None:
@@ -290,6 +300,7 @@ class PlannerConfig:
             "log_reward_from_within",
             "final_success_weight",
             "action_rate_weight",
+            "persist_below",
         ):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be non-negative, got {getattr(self, name)}")
@@ -317,6 +328,8 @@ class PlannerConfig:
             problems.append(f"elites_per_first_step must be non-negative (0: no cap), got {self.elites_per_first_step}")
         if self.budget_bank and self.patience == 0:
             problems.append("budget_bank needs patience > 0: without it no plan stops early to save iterations")
+        if self.persist_below and self.patience == 0:
+            problems.append("persist_below keeps falling plans from stopping early: it needs patience > 0")
         if self.method == "mppi" and self.uses_sample_efficiency_options:
             problems.append("the sample-efficiency options apply to TOPDM only; MPPI stays the paper's baseline")
         if self.keep_elites and not self.carry_over:
@@ -450,6 +463,7 @@ SAMPLE_EFFICIENCY = (
     "patience",
     "stop_when_held",
     "budget_bank",
+    "persist_below",
 )
 """The fields that are not the paper's; a config with all of them at their defaults plans as before."""
 

@@ -140,6 +140,7 @@ class Planner:
         self.pending = np.zeros((0, self.nu))  # the last plan's actions still to execute (replan_every)
         self.offset = 1  # control steps since the last plan: how far its sequences move to warm-start the next
         self.bank = 0  # iterations saved by earlier plans (budget_bank)
+        self.previous_score: float | None = None  # the last plan's best score (persist_below)
         if config.residual_until_within or config.log_reward_from_within:
             self._qpos = state_slices(engine.task.model)["qpos"]
         self._phase_configs: dict[tuple, PlannerConfig] = {}  # the scoring configs of the phases, by their overrides
@@ -184,6 +185,7 @@ class Planner:
             "pending": self.pending.copy(),
             "offset": self.offset,
             "bank": self.bank,
+            "previous_score": self.previous_score,
             "rng": self.rng.bit_generator.state,
         }
 
@@ -196,6 +198,8 @@ class Planner:
         self.pending = np.array(state.get("pending", np.zeros((0, self.nu))), dtype=np.float64).reshape(-1, self.nu)
         self.offset = int(state.get("offset", 1))
         self.bank = int(state.get("bank", 0))
+        score = state.get("previous_score")
+        self.previous_score = None if score is None else float(score)
         self.rng.bit_generator.state = state["rng"]
 
     # ---------------------------------------------------------------- planning
@@ -222,6 +226,7 @@ class Planner:
         action = best_actions[0].copy()
         self.pending = best_actions[1 : self.config.replan_every].copy()
         self.previous_best = best_z
+        self.previous_score = float(best_scores[-1])
         self.previous_action = action
         self.has_previous_action = True
         self.offset = 1
@@ -462,11 +467,12 @@ class Planner:
                 best_score, best_row, stale = row_scores[best], (z[top].copy(), actions[best].copy(), success[best]), 0
             history.append(best_score)
             done = len(history)
-            if c.patience and stale >= c.patience:
+            falling = self._falling(best_score)
+            if c.patience and stale >= c.patience and not falling:
                 break
             if c.stop_when_held and best_row is not None and np.all(best_row[2] > 0):
                 break
-            if done >= iterations + (extra if stale == 0 else 0):  # the bank extends only a plan still improving
+            if done >= iterations + (extra if stale == 0 or falling else 0):  # the bank extends a plan still improving
                 break
             offset, refilled, parent_rows = 0, [], []
             for (part_z, part_previous, part_has), initial, n_elite in zip(populations, initial_sizes, n_elites):
@@ -493,6 +499,11 @@ class Planner:
             self.previous_elites = z[np.argsort(-ranking, kind="stable")[: c.keep_elites]].copy()
         best_z, best_actions, _ = best_row
         return best_actions, best_z, np.array(history)
+
+    def _falling(self, best_score: float) -> bool:
+        """Whether a plan's best score so far lies more than ``persist_below`` below the last plan's."""
+        below = self.config.persist_below
+        return bool(below) and self.previous_score is not None and best_score < self.previous_score - below
 
     def _elites(self, z: np.ndarray, row_scores: np.ndarray, n_elite: int) -> np.ndarray:
         """The rows of ``z`` kept as elites: the best ``n_elite`` by ``row_scores``, at most

@@ -180,6 +180,7 @@ def _save_checkpoint(path: Path, demo: Demonstration, planner: Planner) -> None:
         "has_best": state["previous_best"] is not None,
         "has_elites": state["previous_elites"] is not None,
         "bank": state["bank"],
+        "previous_score": state["previous_score"],
         "rng": state["rng"],
     }
     if len(state["pending"]) or state["offset"] != 1:  # between two plans (replan_every): what is left, since when
@@ -235,6 +236,7 @@ def resume_run(path: Path, fresh: Demonstration, planner: Planner) -> Demonstrat
                 "previous_best": best,
                 "previous_elites": elites,
                 "bank": meta.get("bank", 0),
+                "previous_score": meta.get("previous_score"),
                 "pending": meta.get("pending", np.zeros((0, planner.nu))),
                 "offset": meta.get("offset", 1),
                 "rng": meta["rng"],
