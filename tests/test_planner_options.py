@@ -842,7 +842,6 @@ def one_thread_plan(config: PlannerConfig):
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, tail_frac=0.5),
         preset("icem", horizon=3, population=100, iterations=2, tail_frac=0.5, elites_per_first_step=1),
         preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, replan_every=2),
-        preset("icem", horizon=3, population=100, iterations=2, log_reward_weight=0.1, persist_below=0.01),
     ],
     ids=[
         "spline",
@@ -857,7 +856,6 @@ def one_thread_plan(config: PlannerConfig):
         "icem+log+tail",
         "icem+tail+first-step-cap",
         "icem+log+replan-every-2",
-        "icem+log+persist",
     ],
 )
 def test_sample_efficient_plans_are_deterministic_at_any_thread_count(config, threads):

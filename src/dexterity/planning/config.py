@@ -206,11 +206,11 @@ class PlannerConfig:
     does not stop it, and with ``budget_bank`` it draws on the bank at the end of its schedule (up to
     as many iterations again) whether or not it is still improving. A plan's best score falls when
     it foresees the object leaving the goal (the caught eggs that the log reward drops at 0.5 M fall
-    by 1.1-1.9 a step for five steps or more before the egg is gone), and those are the plans that
-    patience stops soonest: three iterations without a better score end them at 4 iterations where
-    the schedule allows 5-12, while one plan from such a state with four times the iterations
-    finds a better hold (``search_probe.py``). 1.0 is one step's success bonus: the plan expects
-    one step fewer in the goal than the last did. A plan that does not fall plans as without it."""
+    by 1.0-2.0 a step for five steps or more before the egg is gone), and those are the plans that
+    patience stops soonest: three iterations without a better score end all but one of them at 4
+    iterations where the schedule allows 5-12, while one plan from such a state with four times the
+    iterations finds a better hold (``search_probe.py``). 1.0 is one step's success bonus: the plan
+    expects one step fewer in the goal than the last did. A plan that does not fall plans as without it."""
     name: str = field(default="custom", compare=False)
 
     def __post_init__(self) -> None:

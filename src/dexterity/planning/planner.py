@@ -472,7 +472,8 @@ class Planner:
                 break
             if c.stop_when_held and best_row is not None and np.all(best_row[2] > 0):
                 break
-            if done >= iterations + (extra if stale == 0 or falling else 0):  # the bank extends a plan still improving
+            # the bank extends a plan still improving, or one falling (persist_below)
+            if done >= iterations + (extra if stale == 0 or falling else 0):
                 break
             offset, refilled, parent_rows = 0, [], []
             for (part_z, part_previous, part_has), initial, n_elite in zip(populations, initial_sizes, n_elites):
