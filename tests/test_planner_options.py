@@ -449,6 +449,27 @@ def test_a_falling_plan_is_not_stopped_by_patience_and_draws_on_the_bank():
     assert third.iterations == 2 and p.bank == 3 + 4
 
 
+def test_a_falling_plan_draws_persist_draw_times_its_schedule_and_an_improving_one_once():
+    engine = ScriptedEngine()  # constant scores: no plan improves after its first iteration
+    p = planner(engine, iterations=4, patience=1, budget_bank=True, persist_below=1.0, persist_draw=3)
+    p.bank, p.previous_score = 20, 1.5  # falling: its 4 iterations and up to 3 x 4 more from the bank
+    _, falling = p.plan(SNAPSHOT, 1)
+    assert falling.iterations == 4 + 12 and p.bank == 20 - 12
+    p.bank, p.previous_score = 5, 1.5  # a bank smaller than the draw is spent whole
+    _, short = p.plan(SNAPSHOT, 2)
+    assert short.iterations == 4 + 5 and p.bank == 0
+
+    def rising(call, actions):
+        return call  # every iteration scores higher: improving, never falling from a low previous score
+
+    improving = planner(
+        ScriptedEngine(reward=rising), iterations=4, patience=1, budget_bank=True, persist_below=1.0, persist_draw=3
+    )
+    improving.bank, improving.previous_score = 20, -100.0
+    _, stats = improving.plan(SNAPSHOT, 1)
+    assert stats.iterations == 4 + 4 and improving.bank == 20 - 4  # the improving plan's draw stays once
+
+
 def test_the_last_plans_best_score_is_part_of_the_planners_state():
     engine = ScriptedEngine()
     settings = {"iterations": 6, "patience": 1, "budget_bank": True, "persist_below": 1.0}
@@ -777,6 +798,12 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"budget_bank": True}, "budget_bank needs patience"),
         ({"persist_below": 1.0}, "persist_below keeps falling plans from stopping early: it needs patience > 0"),
         ({"persist_below": -1.0, "patience": 3}, "persist_below must be non-negative"),
+        (
+            {"persist_below": 1.0, "patience": 3, "budget_bank": True, "persist_draw": 0},
+            "persist_draw must be at least 1",
+        ),
+        ({"persist_below": 1.0, "patience": 3, "persist_draw": 3}, "it needs persist_below > 0 and budget_bank"),
+        ({"budget_bank": True, "patience": 3, "persist_draw": 3}, "it needs persist_below > 0 and budget_bank"),
         ({"method": "mppi", "persist_below": 1.0, "patience": 3}, "apply to TOPDM only"),
         ({"keep_elites": 3, "carry_over": False}, "needs carry_over"),
         ({"keep_elites": 500}, "exceeds the elites"),

@@ -204,13 +204,20 @@ class PlannerConfig:
     persist_below: float = 0.0
     """Above 0, a plan whose best score is more than this below the last plan's is falling: patience
     does not stop it, and with ``budget_bank`` it draws on the bank at the end of its schedule (up to
-    as many iterations again) whether or not it is still improving. A plan's best score falls when
-    it foresees the object leaving the goal (the caught eggs that the log reward drops at 0.5 M fall
-    by 1.0-2.0 a step for five steps or more before the egg is gone), and those are the plans that
-    patience stops soonest: three iterations without a better score end all but one of them at 4
-    iterations where the schedule allows 5-12, while one plan from such a state with four times the
-    iterations finds a better hold (``search_probe.py``). 1.0 is one step's success bonus: the plan
-    expects one step fewer in the goal than the last did. A plan that does not fall plans as without it."""
+    ``persist_draw`` times its iterations again) whether or not it is still improving. A plan's best
+    score falls when it foresees the object leaving the goal (the caught eggs that the log reward
+    drops at 0.5 M fall by 1.0-2.0 a step for five steps or more before the egg is gone), and those
+    are the plans that patience stops soonest: three iterations without a better score end all but
+    one of them at 4 iterations where the schedule allows 5-12, while one plan from such a state with
+    four times the iterations finds a better hold (``search_probe.py``). 1.0 is one step's success
+    bonus: the plan expects one step fewer in the goal than the last did. A plan that does not fall
+    plans as without it."""
+    persist_draw: int = 1
+    """How many times its schedule's iterations a falling plan (``persist_below``) may draw from the
+    bank, where a plan still improving draws at most once its schedule. Doubling a late plan's 4
+    iterations changed little (session 32's screen), while one plan from a dropping catch's state
+    scored 20.08 with four times the iterations against 15.63 (``search_probe.py``, session 25), and
+    the catch episodes hold 29-89 banked iterations at their first fall."""
     name: str = field(default="custom", compare=False)
 
     def __post_init__(self) -> None:
@@ -330,6 +337,12 @@ class PlannerConfig:
             problems.append("budget_bank needs patience > 0: without it no plan stops early to save iterations")
         if self.persist_below and self.patience == 0:
             problems.append("persist_below keeps falling plans from stopping early: it needs patience > 0")
+        if self.persist_draw < 1:
+            problems.append(f"persist_draw must be at least 1 (once the schedule), got {self.persist_draw}")
+        elif self.persist_draw > 1 and not (self.persist_below and self.budget_bank):
+            problems.append(
+                "persist_draw sizes a falling plan's draw on the bank: it needs persist_below > 0 and budget_bank"
+            )
         if self.method == "mppi" and self.uses_sample_efficiency_options:
             problems.append("the sample-efficiency options apply to TOPDM only; MPPI stays the paper's baseline")
         if self.keep_elites and not self.carry_over:
@@ -464,6 +477,7 @@ SAMPLE_EFFICIENCY = (
     "stop_when_held",
     "budget_bank",
     "persist_below",
+    "persist_draw",
 )
 """The fields that are not the paper's; a config with all of them at their defaults plans as before."""
 
