@@ -444,9 +444,6 @@ class Planner:
         populations = self._initial_populations()
         initial_sizes = [len(z) for z, _, _ in populations]
         n_elites = [round(c.elite_frac * size) for size in initial_sizes]
-        # what the bank may add to a plan still improving, and to one falling (persist_below)
-        extra = min(self.bank, iterations) if c.budget_bank else 0
-        falling_extra = min(self.bank, c.persist_draw * iterations) if c.budget_bank else 0
         best_score, best_row, history, stale = -np.inf, None, [], 0
         parents = None  # with tail_frac: the last iteration's rollouts and each row's parent among them
         while True:
@@ -474,7 +471,9 @@ class Planner:
                 break
             if c.stop_when_held and best_row is not None and np.all(best_row[2] > 0):
                 break
-            if done >= iterations + (falling_extra if falling else extra if stale == 0 else 0):
+            # the bank extends a plan still improving by one schedule, one falling by persist_draw
+            schedules = c.persist_draw if falling else 1 if stale == 0 else 0
+            if done >= iterations + (min(self.bank, schedules * iterations) if c.budget_bank else 0):
                 break
             offset, refilled, parent_rows = 0, [], []
             for (part_z, part_previous, part_has), initial, n_elite in zip(populations, initial_sizes, n_elites):
