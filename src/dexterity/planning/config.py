@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,6 +16,8 @@ SCHEDULES = ("linear", "constant")
 SHIFT_FILLS = ("fresh", "hold")
 ACTION_RATE_DIMS = ("all", "bases")
 METHODS = ("topdm", "mppi")
+EXPERIENCE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+"""An experience set's name (``PlannerConfig.experience``): it is part of run file names."""
 
 
 @dataclass(frozen=True)
@@ -218,6 +221,16 @@ class PlannerConfig:
     iterations changed little (session 32's screen), while one plan from a dropping catch's state
     scored 20.08 with four times the iterations against 15.63 (``search_probe.py``, session 25), and
     the catch episodes hold 29-89 banked iterations at their first fall."""
+    experience: str = ""
+    """The experience set (:mod:`dexterity.planning.experience`) whose solved episodes ``experience_rows``
+    draws on: a name, read from ``results/experience/{name}/{env_id}.npz`` by the runner."""
+    experience_rows: int = 0
+    """Rows of each plan's first population replaced by the actions the ``experience`` set's episodes
+    executed from the states nearest this one (one per episode; the nearest first, from the row
+    ``population - experience_rows`` on), after every random number is drawn: the rest of the
+    population is as without them, and no rollout is added. The caught eggs the log reward drops at
+    0.5 M and the pens it leaves turned are states the planner has solved on other seeds; 0 draws on
+    none."""
     name: str = field(default="custom", compare=False)
 
     def __post_init__(self) -> None:
@@ -342,6 +355,21 @@ class PlannerConfig:
         elif self.persist_draw > 1 and not (self.persist_below and self.budget_bank):
             problems.append(
                 "persist_draw sizes a falling plan's draw on the bank: it needs persist_below > 0 and budget_bank"
+            )
+        if self.experience_rows < 0:
+            problems.append(f"experience_rows must be non-negative, got {self.experience_rows}")
+        elif bool(self.experience_rows) != bool(self.experience):
+            problems.append("experience_rows draws on the experience set: set both, or neither")
+        elif self.experience_rows and self.knots:
+            problems.append("experience_rows proposes executed actions, one per step: it needs knots 0")
+        elif self.experience_rows >= self.population:
+            problems.append(
+                f"experience_rows {self.experience_rows} leaves none of the population of {self.population} to search"
+            )
+        if self.experience and not EXPERIENCE_NAME.fullmatch(self.experience):
+            problems.append(
+                f"experience is a name of letters, digits, '.', '_' and '-' (it is part of run names), got"
+                f" {self.experience!r}"
             )
         if self.method == "mppi" and self.uses_sample_efficiency_options:
             problems.append("the sample-efficiency options apply to TOPDM only; MPPI stays the paper's baseline")
@@ -478,6 +506,8 @@ SAMPLE_EFFICIENCY = (
     "budget_bank",
     "persist_below",
     "persist_draw",
+    "experience",
+    "experience_rows",
 )
 """The fields that are not the paper's; a config with all of them at their defaults plans as before."""
 

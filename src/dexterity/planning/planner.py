@@ -15,6 +15,7 @@ import numpy as np
 from dexterity import portable
 from dexterity.coupling import couple_sequence
 from dexterity.planning.config import PlannerConfig
+from dexterity.planning.experience import Experience, object_features, uncouple
 from dexterity.planning.sampling import coloured_noise, interpolation_matrix, shift_matrix
 from dexterity.sim.rollout import RolloutEngine, RolloutResult
 from dexterity.sim.state import Snapshot, state_slices
@@ -124,8 +125,23 @@ class Planner:
     same order, so the paper's presets plan exactly the demonstrations they planned before.
     """
 
-    def __init__(self, config: PlannerConfig, engine: RolloutEngine, episode_steps: int, rng: np.random.Generator):
+    def __init__(
+        self,
+        config: PlannerConfig,
+        engine: RolloutEngine,
+        episode_steps: int,
+        rng: np.random.Generator,
+        experience: Experience | None = None,
+    ):
         config.check_episode(episode_steps)
+        if config.experience_rows and experience is None:
+            raise ValueError(
+                f"experience_rows {config.experience_rows} draws on the experience set {config.experience!r}:"
+                " pass its Experience (dexterity.planning.experience.load_experience)"
+            )
+        self.experience = experience
+        if config.residual_until_within or config.log_reward_from_within or config.experience_rows:
+            self._slices = state_slices(engine.task.model)  # where the objects' pose and motion lie in a state
         self.config = config
         self.engine = engine
         self.episode_steps = episode_steps
@@ -141,8 +157,6 @@ class Planner:
         self.offset = 1  # control steps since the last plan: how far its sequences move to warm-start the next
         self.bank = 0  # iterations saved by earlier plans (budget_bank)
         self.previous_score: float | None = None  # the last plan's best score (persist_below)
-        if config.residual_until_within or config.log_reward_from_within:
-            self._qpos = state_slices(engine.task.model)["qpos"]
         self._phase_configs: dict[tuple, PlannerConfig] = {}  # the scoring configs of the phases, by their overrides
         self._final_column = episode_steps - 1  # the rollout step that is the episode's last, for the plan at t
         self._scoring = config  # what the current plan's rollouts are scored by, over its horizon
@@ -248,7 +262,7 @@ class Planner:
         config = self.config
         if not (config.residual_until_within or config.log_reward_from_within):
             return config
-        distance, _ = self.engine.task.pose_errors(snapshot.state[self._qpos], snapshot.goal)
+        distance, _ = self.engine.task.pose_errors(snapshot.state[self._slices["qpos"]], snapshot.goal)
         overrides: dict[str, object] = {}
         if config.residual_until_within and not np.any(distance >= config.residual_until_within):
             overrides.update(residual_weight=0.0, residual_until_within=0.0, transfer_horizon=0)
@@ -382,8 +396,9 @@ class Planner:
         kept = tail[:, None] & (np.arange(self.knots)[None] < first[:, None])
         return np.where(kept[:, :, None], unperturbed, perturbed)
 
-    def _initial_populations(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """``(z, previous action, has previous action)`` of the carried population (if any) and the fresh one."""
+    def _initial_populations(self, snapshot: Snapshot | None = None) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """``(z, previous action, has previous action)`` of the carried population (if any) and the fresh one;
+        with ``experience_rows``, the experience's proposals from ``snapshot`` fill the last rows."""
         c = self.config
         z = np.clip(c.sigma_init * self._noise((c.population, self.knots, self.nu)), -1.0, 1.0)
         carried = 0
@@ -396,8 +411,36 @@ class Planner:
         if c.forget_frac > 0:
             forgotten = self.rng.random(c.population) < c.forget_frac
             previous[forgotten], has_previous[forgotten] = 0.0, False
+        if c.experience_rows:
+            self._propose(snapshot, z, previous, has_previous)
         parts = (slice(0, carried), slice(carried, None))
         return [(z[rows], previous[rows], has_previous[rows]) for rows in parts if len(z[rows])]
+
+    def proposal_scores(self, snapshot: Snapshot, t: int) -> np.ndarray:
+        """The scores the experience's proposals from ``snapshot`` get in the plan at control step ``t``,
+        nearest first, as the plan scores its first population (no random number is drawn). Equal to the
+        plan's best after its first iteration, a proposal led the search; after its last, it was executed."""
+        self._rollout_seconds, self._simulated = 0.0, 0
+        self._final_column = self.episode_steps - 1 - t
+        self._scoring = self._scoring_config(snapshot)
+        self._use_horizon(self._scoring)
+        rows = min(self.config.experience_rows, self.experience.episodes)
+        z = np.zeros((rows, self.knots, self.nu))
+        previous = np.broadcast_to(self.previous_action, (rows, self.nu)).copy()
+        has_previous = np.full(rows, self.has_previous_action)
+        self._propose(snapshot, z, previous, has_previous)
+        steps = self._scoring.rollout_steps(t, self.episode_steps)[0]
+        return self._evaluate(snapshot, z, previous, has_previous, steps)[1]
+
+    def _propose(self, snapshot: Snapshot, z: np.ndarray, previous: np.ndarray, has_previous: np.ndarray) -> None:
+        """The experience's proposals from ``snapshot`` written over the last rows of ``z``, as the means
+        that couple from each row's previous action to the actions executed then."""
+        qpos, qvel = (snapshot.state[self._slices[name]] for name in ("qpos", "qvel"))
+        sequences = self.experience.proposals(
+            object_features(self.engine.task, qpos, qvel, snapshot.goal), self.config.experience_rows, self.length
+        )
+        rows = slice(len(z) - len(sequences), None)
+        z[rows] = uncouple(sequences, previous[rows], has_previous[rows], self.config.beta)
 
     def _carried(self, fresh: np.ndarray) -> np.ndarray:
         """Rows warm-started from the last plan shifted by one step; knots past its horizon stay fresh.
@@ -441,7 +484,7 @@ class Planner:
     def _topdm(self, snapshot: Snapshot, iterations: int, steps: int, long: int):
         """One control step's search, rolling out ``steps`` steps, ``long`` for the rows looked ahead."""
         c = self.config
-        populations = self._initial_populations()
+        populations = self._initial_populations(snapshot)
         initial_sizes = [len(z) for z, _, _ in populations]
         n_elites = [round(c.elite_frac * size) for size in initial_sizes]
         best_score, best_row, history, stale = -np.inf, None, [], 0
@@ -536,7 +579,7 @@ class Planner:
 
     def _mppi(self, snapshot: Snapshot, iterations: int):
         c = self.config
-        z, previous, has_previous = (np.concatenate(parts) for parts in zip(*self._initial_populations()))
+        z, previous, has_previous = (np.concatenate(parts) for parts in zip(*self._initial_populations(snapshot)))
         best_score, history, mean = -np.inf, np.empty(iterations), z[0]
         for it in range(iterations):
             _, row_scores, _ = self._evaluate(snapshot, z, previous, has_previous)

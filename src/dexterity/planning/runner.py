@@ -24,6 +24,7 @@ from dexterity.envs.registry import OTHER_PLANNING_ENVS, make_planning_env, task
 from dexterity.files import RunLock
 from dexterity.planning.branch import branch_record, start_branch
 from dexterity.planning.config import PlannerConfig
+from dexterity.planning.experience import experience_path, load_experience
 from dexterity.planning.planner import Planner
 from dexterity.provenance import library_versions
 from dexterity.sim.rollout import RolloutEngine
@@ -117,6 +118,9 @@ def start_run(
     env = make_planning_env(env_id)
     env.reset(seed=seed)
     model = env.model
+    experience = (
+        load_experience(experience_path(config.experience, env_id), env_id, model.nu) if config.experience else None
+    )
     demo = Demonstration(
         env_id=env_id,
         seed=seed,
@@ -128,11 +132,12 @@ def start_run(
             "episode_steps": steps,
             **({"attempt": attempt} if attempt else {}),
             **({"restart_step": restart_step} if restart_step else {}),
+            **({"experience_digest": experience.digest} if experience else {}),
         },
         versions=library_versions(),
     )
     engine = RolloutEngine(env.task, chunk=min(config.population, 1024), nthread=nthread)
-    return env, demo, engine, Planner(config, engine, steps, _planner_rng(seed, attempt, restart_step))
+    return env, demo, engine, Planner(config, engine, steps, _planner_rng(seed, attempt, restart_step), experience)
 
 
 def _plan_steps(env, planner: Planner, demo: Demonstration, steps: int, checkpoint, progress: bool) -> None:
