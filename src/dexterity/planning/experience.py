@@ -196,8 +196,10 @@ def load_experience(path: str | os.PathLike, env_id: str, nu: int) -> Experience
     """The experience in ``path``, checked to be this project's, of ``env_id`` and of ``nu`` actions."""
     path = Path(path)
     if not path.is_file():
+        where = "" if path.is_absolute() else f" (looked for from the working directory {Path.cwd()})"
         raise ExperienceError(
-            f"{path}: no such experience file; build it from solved demonstrations with scripts/build_experience.py"
+            f"{path}: no such experience file{where}; build it from solved demonstrations with"
+            " scripts/build_experience.py"
         )
     try:
         with np.load(path, allow_pickle=False) as data:
