@@ -236,3 +236,11 @@ def test_a_run_with_experience_records_its_digest_and_is_deterministic(tmp_path,
     np.testing.assert_array_equal(np.array(first.actions), np.array(again.actions))
     with pytest.raises(ExperienceError, match="no such experience file"):
         plan_episode(ENV_ID, config.with_overrides(experience="other"), seed=0, episode_steps=4, progress=False)
+
+
+def test_experience_of_a_task_without_goal_poses_is_refused():
+    env = make_planning_env("PenSpin-v0")
+    env.reset(seed=0)
+    qpos, qvel = env.data.qpos.copy(), env.data.qvel.copy()
+    with pytest.raises(ValueError, match="no goal pose for each object"):
+        object_features(env.task, qpos, qvel, env.goal)

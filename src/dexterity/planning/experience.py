@@ -64,7 +64,13 @@ def experience_path(name: str, env_id: str, root: str | os.PathLike = EXPERIENCE
 
 
 def object_features(task, qpos: np.ndarray, qvel: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """Each object's position, rotation and velocity against its goal, ``(..., 9 objects)`` (module docstring)."""
+    """Each object's position, rotation and velocity against its goal, ``(..., 9 x objects)`` (module docstring)."""
+    objects = len(getattr(task, "object_qpos", ()))
+    if not objects or np.shape(goal)[-1] != 7 * objects:
+        raise ValueError(
+            f"experience places objects against their goal poses, and {type(task).__name__}"
+            f" {getattr(getattr(task, 'spec', None), 'family', '')} has no goal pose for each object"
+        )
     parts = []
     for k, (pos_index, vel_index) in enumerate(zip(task.object_qpos, task.object_qvel)):
         pose, target = qpos[..., pos_index], goal[..., 7 * k : 7 * k + 7]
