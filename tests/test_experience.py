@@ -158,11 +158,16 @@ def test_impossible_experience_settings_are_refused(overrides, message):
         preset("icem", population=40, elite_frac=0.1, keep_elites=4, **overrides)
 
 
-def test_a_planner_with_experience_rows_and_no_experience_is_refused():
+def test_a_planner_with_experience_rows_and_no_experience_is_refused_and_one_without_scores_no_proposals():
     env = make_planning_env(ENV_ID)
     config = preset("icem", population=40, elite_frac=0.1, keep_elites=4, experience="x", experience_rows=2)
+    engine = RolloutEngine(env.task, chunk=40, nthread=1)
     with pytest.raises(ValueError, match="pass its Experience"):
-        Planner(config, RolloutEngine(env.task, chunk=40, nthread=1), 50, np.random.default_rng(0))
+        Planner(config, engine, 50, np.random.default_rng(0))
+    plain = Planner(config.with_overrides(experience="", experience_rows=0), engine, 50, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="experience_rows 0"):
+        plain.proposal_scores(env.get_state(), 0)
+    engine.close()
 
 
 def solved_demo(env_id: str, seed: int, steps: int, solved: bool = True) -> Demonstration:

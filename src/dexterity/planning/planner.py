@@ -420,6 +420,8 @@ class Planner:
         """The scores the experience's proposals from ``snapshot`` get in the plan at control step ``t``,
         nearest first, as the plan scores its first population (no random number is drawn). Equal to the
         plan's best after its first iteration, a proposal led the search; after its last, it was executed."""
+        if not self.config.experience_rows:
+            raise ValueError("proposal_scores scores the experience's proposals: this planner has experience_rows 0")
         self._rollout_seconds, self._simulated = 0.0, 0
         self._final_column = self.episode_steps - 1 - t
         self._scoring = self._scoring_config(snapshot)
