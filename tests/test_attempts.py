@@ -76,7 +76,9 @@ def test_restarts_stop_at_the_first_attempt_that_solves(tmp_path, monkeypatch):
 
     planned = []
 
-    def episode(env_id, config, seed, episode_steps, checkpoint, nthread, progress, attempt, branch_of, restart_step):
+    def episode(
+        env_id, config, seed, episode_steps, checkpoint, nthread, progress, attempt, branch_of, restart_step, experience
+    ):
         planned.append(attempt)
         demo = Demonstration(env_id, seed, np.zeros(1), np.zeros(0), np.array([1, 1, 1, 3]))
         demo.record([0.0], [0.0], reward=attempt, success=attempt == 1, best_scores=[0.0], seconds=1.0, sim_steps=10)

@@ -249,3 +249,31 @@ def test_experience_of_a_task_without_goal_poses_is_refused():
     qpos, qvel = env.data.qpos.copy(), env.data.qvel.copy()
     with pytest.raises(ValueError, match="no goal pose for each object"):
         object_features(env.task, qpos, qvel, env.goal)
+
+
+def test_each_job_carries_its_experience_so_a_worker_needs_no_file(tmp_path, monkeypatch):
+    """The experience is read once where the runs are sent from; a job run in another directory (a Ray
+    worker's) plans with it as a run that read the file itself does."""
+    from dexterity.planning import runs
+
+    env = make_planning_env(ENV_ID)
+    experience = build_experience([solved_demo(ENV_ID, 0, 4)], env.task, ["a.npz"])
+    save_experience(experience_path("tiny", ENV_ID, tmp_path / "results" / "experience"), experience)
+    config = preset("icem", horizon=3, iterations=2, population=20, elite_frac=0.1, keep_elites=2).with_overrides(
+        experience="tiny", experience_rows=2
+    )
+    jobs = []
+    monkeypatch.setattr(runs, "map_runs", lambda function, sent, *args, **kwargs: jobs.extend(sent) or [])
+    monkeypatch.chdir(tmp_path)
+    runs.plan_episodes([runs.Run(ENV_ID, config, 0, 4)], tmp_path / "sent", progress=False)
+    reference = plan_episode(ENV_ID, config, seed=0, episode_steps=4, progress=False)
+    elsewhere = tmp_path / "worker"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # no results/experience here
+    (job,) = jobs
+    assert job["experience"].digest == experience.digest
+    planned = runs.plan_attempts(**job).chosen
+    np.testing.assert_array_equal(np.array(planned.actions), np.array(reference.actions))
+    assert planned.config["experience_digest"] == experience.digest
+    with pytest.raises(ValueError, match="names none"):
+        plan_episode(ENV_ID, preset("quick", horizon=3), episode_steps=4, progress=False, experience=experience)

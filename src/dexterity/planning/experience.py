@@ -198,8 +198,8 @@ def save_experience(path: str | os.PathLike, experience: Experience) -> Path:
     return atomic_write(path, lambda handle: np.savez_compressed(handle, **arrays))
 
 
-def load_experience(path: str | os.PathLike, env_id: str, nu: int) -> Experience:
-    """The experience in ``path``, checked to be this project's, of ``env_id`` and of ``nu`` actions."""
+def load_experience(path: str | os.PathLike, env_id: str, nu: int | None = None) -> Experience:
+    """The experience in ``path``, checked to be this project's, of ``env_id`` and (unless None) of ``nu`` actions."""
     path = Path(path)
     if not path.is_file():
         where = "" if path.is_absolute() else f" (looked for from the working directory {Path.cwd()})"
@@ -230,6 +230,6 @@ def load_experience(path: str | os.PathLike, env_id: str, nu: int) -> Experience
         )
     except (KeyError, ValueError) as error:
         raise ExperienceError(f"{path}: damaged experience file ({error})") from error
-    if experience.actions.shape[2] != nu:
+    if nu is not None and experience.actions.shape[2] != nu:
         raise ExperienceError(f"{path}: actions of {experience.actions.shape[2]} dimensions, the task has {nu}")
     return experience

@@ -24,7 +24,7 @@ from dexterity.envs.registry import OTHER_PLANNING_ENVS, make_planning_env, task
 from dexterity.files import RunLock
 from dexterity.planning.branch import branch_record, start_branch
 from dexterity.planning.config import PlannerConfig
-from dexterity.planning.experience import experience_path, load_experience
+from dexterity.planning.experience import Experience, experience_path, load_experience
 from dexterity.planning.planner import Planner
 from dexterity.provenance import library_versions
 from dexterity.sim.rollout import RolloutEngine
@@ -60,6 +60,7 @@ def plan_episode(
     attempt: int = 0,
     branch_of: Demonstration | None = None,
     restart_step: int = 0,
+    experience: Experience | None = None,
 ) -> Demonstration:
     """Plan and execute one episode; with ``checkpoint``, resume from it if it exists.
 
@@ -69,6 +70,7 @@ def plan_episode(
     restarts, :mod:`dexterity.planning.runs`), and its demonstration records which. With
     ``restart_step`` s > 0 the attempt is a branch of ``branch_of``, the episode's first attempt: it
     takes that attempt's first s steps and plans the rest (:mod:`dexterity.planning.branch`).
+    ``experience`` is what ``config.experience`` names, loaded (:func:`run_experience`); None reads it here.
     """
     steps = episode_steps or paper_episode_steps(env_id)
     config.check_episode(steps)
@@ -78,14 +80,14 @@ def plan_episode(
         raise ValueError(f"a branch from step {restart_step} needs a later attempt and the first attempt to branch off")
     with RunLock(checkpoint) if checkpoint is not None else nullcontext():
         return _plan_episode(
-            env_id, config, seed, steps, checkpoint, nthread, progress, attempt, branch_of, restart_step
+            env_id, config, seed, steps, checkpoint, nthread, progress, attempt, branch_of, restart_step, experience
         )
 
 
 def _plan_episode(
-    env_id, config, seed, steps, checkpoint, nthread, progress, attempt, branch_of, restart_step
+    env_id, config, seed, steps, checkpoint, nthread, progress, attempt, branch_of, restart_step, experience
 ) -> Demonstration:
-    env, demo, engine, planner = start_run(env_id, config, seed, steps, nthread, attempt, restart_step)
+    env, demo, engine, planner = start_run(env_id, config, seed, steps, nthread, attempt, restart_step, experience)
     try:
         resuming = checkpoint is not None and Path(checkpoint).exists()
         if resuming or restart_step:
@@ -106,8 +108,20 @@ def _plan_episode(
     return demo
 
 
+def run_experience(env_id: str, config: PlannerConfig) -> Experience | None:
+    """The experience ``config.experience`` names for ``env_id`` (read from the working directory), or None."""
+    return load_experience(experience_path(config.experience, env_id), env_id) if config.experience else None
+
+
 def start_run(
-    env_id: str, config: PlannerConfig, seed: int, steps: int, nthread: int = 0, attempt: int = 0, restart_step: int = 0
+    env_id: str,
+    config: PlannerConfig,
+    seed: int,
+    steps: int,
+    nthread: int = 0,
+    attempt: int = 0,
+    restart_step: int = 0,
+    experience: Experience | None = None,
 ):
     """A run's environment reset to ``seed``, its empty demonstration, its engine and planner.
 
@@ -118,9 +132,17 @@ def start_run(
     env = make_planning_env(env_id)
     env.reset(seed=seed)
     model = env.model
-    experience = (
-        load_experience(experience_path(config.experience, env_id), env_id, model.nu) if config.experience else None
-    )
+    if experience is None:
+        experience = run_experience(env_id, config)
+    elif not config.experience:
+        raise ValueError(
+            f"experience of {experience.env_id} given to a run whose configuration ({config.name}) names none"
+        )
+    if experience is not None and (experience.env_id != env_id or experience.actions.shape[2] != model.nu):
+        raise ValueError(
+            f"experience of {experience.env_id} ({experience.actions.shape[2]} actions) given to a run of {env_id}"
+            f" ({model.nu} actions)"
+        )
     demo = Demonstration(
         env_id=env_id,
         seed=seed,

@@ -28,7 +28,8 @@ from pathlib import Path
 from dexterity.cluster import map_runs
 from dexterity.data.demonstration import Demonstration, load_demonstration
 from dexterity.planning.config import PlannerConfig
-from dexterity.planning.runner import paper_episode_steps, plan_episode
+from dexterity.planning.experience import Experience
+from dexterity.planning.runner import paper_episode_steps, plan_episode, run_experience
 
 
 @dataclass(frozen=True)
@@ -143,9 +144,12 @@ def describe_attempts(episode: Attempts, out: str | os.PathLike) -> str:
     return f"{line} (attempt {planned} of at most {episode.limit}, {steps:.2f}M steps in all)"
 
 
-def plan_attempts(run: Run, out: str | os.PathLike, nthread: int = 0, progress: bool = True) -> Attempts:
+def plan_attempts(
+    run: Run, out: str | os.PathLike, nthread: int = 0, progress: bool = True, experience: Experience | None = None
+) -> Attempts:
     """Plan one episode's attempts into ``out`` one after another (each resuming from its file) until
-    one solves it: one job, since whether attempt k is needed depends on attempt k - 1."""
+    one solves it: one job, since whether attempt k is needed depends on attempt k - 1. ``experience``
+    is the run's (:func:`~dexterity.planning.runner.run_experience`), or None to read it where the job runs."""
 
     def planned(one: Run, first: Demonstration | None) -> Demonstration:
         return plan_episode(
@@ -159,6 +163,7 @@ def plan_attempts(run: Run, out: str | os.PathLike, nthread: int = 0, progress: 
             one.attempt,
             first,
             one.restart_step,
+            experience,
         )
 
     return _attempts(run, planned)
@@ -212,8 +217,23 @@ def plan_episodes(
     describe = describe or (lambda episode: describe_attempts(episode, out))
     if ray is not None:
         threads = max(threads, 1)
+    # read here and sent with each job, so a worker needs no experience file of its own
+    experiences = {
+        (run.env_id, run.config.experience): run_experience(run.env_id, run.config)
+        for run in runs
+        if run.config.experience
+    }
     # on Ray, one bar over the runs instead of one per run
-    jobs = [{"run": run, "out": out, "nthread": threads, "progress": progress and ray is None} for run in runs]
+    jobs = [
+        {
+            "run": run,
+            "out": out,
+            "nthread": threads,
+            "progress": progress and ray is None,
+            "experience": experiences.get((run.env_id, run.config.experience)),
+        }
+        for run in runs
+    ]
     return map_runs(plan_attempts, jobs, threads, ray, describe, desc=f"{len(jobs)} episodes", progress=progress)
 
 
