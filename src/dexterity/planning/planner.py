@@ -225,12 +225,8 @@ class Planner:
             action, self.pending = self.pending[0].copy(), self.pending[1:]
             self.previous_action, self.offset = action, self.offset + 1
             return action, PlanStats(np.zeros(0), 0, 0, time.perf_counter() - start, 0.0)
-        self._rollout_seconds = 0.0
-        self._simulated = 0
+        self._start_plan(snapshot, t)
         iterations = self.config.iterations_at(t, self.episode_steps)
-        self._final_column = self.episode_steps - 1 - t
-        self._scoring = self._scoring_config(snapshot)
-        self._use_horizon(self._scoring)
         if self.config.method == "topdm":
             best_actions, best_z, best_scores = self._topdm(
                 snapshot, iterations, *self._scoring.rollout_steps(t, self.episode_steps)
@@ -252,6 +248,14 @@ class Planner:
             rollout_seconds=self._rollout_seconds,
         )
         return action, stats
+
+    def _start_plan(self, snapshot: Snapshot, t: int) -> None:
+        """What a plan from ``snapshot`` at control step ``t`` counts and scores by: its clocks, the rollout
+        step that is the episode's last, and its phase's scoring configuration and horizon."""
+        self._rollout_seconds, self._simulated = 0.0, 0
+        self._final_column = self.episode_steps - 1 - t
+        self._scoring = self._scoring_config(snapshot)
+        self._use_horizon(self._scoring)
 
     def _scoring_config(self, snapshot: Snapshot) -> PlannerConfig:
         """The configuration a plan from ``snapshot`` scores by, over its horizon, by how far each object
@@ -422,10 +426,7 @@ class Planner:
         plan's best after its first iteration, a proposal led the search; after its last, it was executed."""
         if not self.config.experience_rows:
             raise ValueError("proposal_scores scores the experience's proposals: this planner has experience_rows 0")
-        self._rollout_seconds, self._simulated = 0.0, 0
-        self._final_column = self.episode_steps - 1 - t
-        self._scoring = self._scoring_config(snapshot)
-        self._use_horizon(self._scoring)
+        self._start_plan(snapshot, t)
         rows = min(self.config.experience_rows, self.experience.episodes)
         z = np.zeros((rows, self.knots, self.nu))
         previous = np.broadcast_to(self.previous_action, (rows, self.nu)).copy()

@@ -108,9 +108,10 @@ def _plan_episode(
     return demo
 
 
-def run_experience(env_id: str, config: PlannerConfig) -> Experience | None:
-    """The experience ``config.experience`` names for ``env_id`` (read from the working directory), or None."""
-    return load_experience(experience_path(config.experience, env_id), env_id) if config.experience else None
+def run_experience(env_id: str, name: str) -> Experience | None:
+    """The experience set ``name`` (``PlannerConfig.experience``) for ``env_id``, read from the working
+    directory, or None for no name."""
+    return load_experience(experience_path(name, env_id), env_id) if name else None
 
 
 def start_run(
@@ -133,7 +134,7 @@ def start_run(
     env.reset(seed=seed)
     model = env.model
     if experience is None:
-        experience = run_experience(env_id, config)
+        experience = run_experience(env_id, config.experience)
     elif not config.experience:
         raise ValueError(
             f"experience of {experience.env_id} given to a run whose configuration ({config.name}) names none"

@@ -217,12 +217,9 @@ def plan_episodes(
     describe = describe or (lambda episode: describe_attempts(episode, out))
     if ray is not None:
         threads = max(threads, 1)
-    # read here and sent with each job, so a worker needs no experience file of its own
-    experiences = {
-        (run.env_id, run.config.experience): run_experience(run.env_id, run.config)
-        for run in runs
-        if run.config.experience
-    }
+    # read here, once a set and task, and sent with each job, so a worker needs no experience file of its own
+    wanted = {(run.env_id, run.config.experience) for run in runs if run.config.experience}
+    experiences = {key: run_experience(*key) for key in wanted}
     # on Ray, one bar over the runs instead of one per run
     jobs = [
         {
