@@ -651,6 +651,19 @@ def test_explore_fraction_draws_wide_samples():
     assert noise[wide].std() == pytest.approx(0.2, rel=0.05) and noise[~wide].std() == pytest.approx(0.01, rel=0.05)
 
 
+def test_noise_scale_range_gives_each_row_a_log_uniform_scale():
+    p = planner(ScriptedEngine(), sigma_noise=0.1, noise_frac=1.0, noise_scale_range=4.0)
+    noise = p._perturb(np.zeros((4000, 200, NU)))  # many entries a row: each row's spread is sharp
+    # one factor per row: the row's entries are sigma_n x factor x N(0, 1), so its spread is the factor
+    log_factor = np.log(noise.std(axis=(1, 2)) / 0.1)
+    quartiles = np.quantile(log_factor, [0.25, 0.5, 0.75])
+    np.testing.assert_allclose(quartiles, np.log(4.0) * np.array([-0.5, 0.0, 0.5]), atol=0.05)
+    assert np.log(4.0) - 0.1 < -log_factor.min() < np.log(4.0) + 0.1  # from a quarter of sigma_n
+    assert np.log(4.0) - 0.1 < log_factor.max() < np.log(4.0) + 0.1  # to four times it
+    early, late = np.log(noise[:, :100].std(axis=(1, 2))), np.log(noise[:, 100:].std(axis=(1, 2)))
+    assert np.corrcoef(early, late)[0, 1] > 0.95  # one scale over a row's steps (a factor per entry: about 0)
+
+
 def test_coloured_sparse_noise_picks_whole_action_dimensions():
     p = planner(ScriptedEngine(), noise_exponent=2.0, noise_frac=0.3)
     noise = p._perturb(np.zeros((2000, 4, NU)))
@@ -795,6 +808,8 @@ def test_options_are_off_in_every_preset_of_the_paper():
         ({"noise_decay": 0.0}, "noise_decay"),
         ({"elite_noise_floor": 1.5}, "elite_noise_floor must lie in"),
         ({"explore_frac": 1.5}, "explore_frac"),
+        ({"noise_scale_range": 0.5}, "noise_scale_range must be at least 1"),
+        ({"method": "mppi", "noise_scale_range": 2.0}, "apply to TOPDM only"),
         ({"budget_bank": True}, "budget_bank needs patience"),
         ({"persist_below": 1.0}, "persist_below keeps falling plans from stopping early: it needs patience > 0"),
         ({"persist_below": -1.0, "patience": 3}, "persist_below must be non-negative"),

@@ -96,6 +96,12 @@ class PlannerConfig:
     """sigma_n grows linearly along the horizon to (1 + this) times at its end (DIAL-MPC)."""
     explore_frac: float = 0.0
     """Fraction of perturbed sequences drawn wide (sigma_i, dense) instead of narrow (MuJoCo MPC)."""
+    noise_scale_range: float = 1.0
+    """Above 1, each perturbed sequence's sigma_n is multiplied by its own factor, drawn log-uniformly
+    from [1/r, r]: one population searches at many scales at once. Halving sigma_n (0.15) dropped
+    every caught egg of its screen, where a wider step escapes a falling hold; a finer step places
+    and turns the object in the last centimetre. A spread of scales offers both in every plan
+    instead of choosing one (a continuous form of the mixture of narrow and wide samples)."""
     tail_frac: float = 0.0
     """Fraction of each refilled population's perturbed sequences that keep their parent elite's
     actions up to a random step (uniform over the horizon's steps after the first) and are perturbed
@@ -307,6 +313,8 @@ class PlannerConfig:
             problems.append(f"horizon_noise_growth must be non-negative, got {self.horizon_noise_growth}")
         if not 0.0 <= self.explore_frac <= 1.0:
             problems.append(f"explore_frac must lie in [0, 1], got {self.explore_frac}")
+        if self.noise_scale_range < 1.0:
+            problems.append(f"noise_scale_range must be at least 1 (scales in [1/r, r]), got {self.noise_scale_range}")
         if not 0.0 <= self.tail_frac <= 1.0:
             problems.append(f"tail_frac must lie in [0, 1], got {self.tail_frac}")
         elif self.tail_frac and (self.knots or self.lookahead):
@@ -488,6 +496,7 @@ SAMPLE_EFFICIENCY = (
     "elite_noise_floor",
     "horizon_noise_growth",
     "explore_frac",
+    "noise_scale_range",
     "tail_frac",
     "elites_per_first_step",
     "replan_every",

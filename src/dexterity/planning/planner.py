@@ -373,8 +373,8 @@ class Planner:
 
         With coloured noise the choice is per action dimension, so a perturbation stays smooth in
         time; ``noise_decay``, ``elite_noise_floor`` (with the elites' ``spread``, ``(knots, nu)``),
-        ``horizon_noise_growth`` and ``explore_frac`` shape its scale. ``knots`` says which of the
-        horizon's knots ``z`` holds (all of them unless carried over).
+        ``horizon_noise_growth``, ``noise_scale_range`` and ``explore_frac`` shape its scale. ``knots``
+        says which of the horizon's knots ``z`` holds (all of them unless carried over).
         """
         c = self.config
         sigma = c.sigma_noise * c.noise_decay**iteration
@@ -386,6 +386,9 @@ class Planner:
         if c.noise_frac < 1.0:
             mask_shape = z.shape if c.noise_exponent == 0.0 else (z.shape[0], 1, z.shape[2])
             noise *= self.rng.random(mask_shape) < c.noise_frac
+        if c.noise_scale_range > 1.0:
+            log_range = np.log(c.noise_scale_range)
+            noise *= np.exp(self.rng.uniform(-log_range, log_range, size=(z.shape[0], 1, 1)))
         if c.explore_frac:
             wide = self.rng.random(z.shape[0]) < c.explore_frac
             noise[wide] = c.sigma_init * self._noise((int(wide.sum()), *z.shape[1:]))
